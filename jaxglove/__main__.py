@@ -1,0 +1,5 @@
+import sys
+
+from jaxglove.cli import main
+
+sys.exit(main())

@@ -1,0 +1,5 @@
+"""Datasets: protocols on the simulated plants, windows and normalisation, file import and export."""
+
+from jaxglove.data.dataset import SPLITS, Dataset, Trial, load, save
+
+__all__ = ["SPLITS", "Dataset", "Trial", "load", "save"]
