@@ -1,0 +1,57 @@
+"""Fixtures of the data tests: small hand-built datasets, and quick protocol simulations (once each)."""
+
+import numpy as np
+import pytest
+
+from jaxglove.data import Dataset, Trial
+from jaxglove.data import protocols
+
+
+def hand_built(protocol: str = "sata", lengths=(45, 50, 41), seed: int = 0) -> Dataset:
+    """A small dataset of the protocol's channels with random values, 3 trials of 3 splits."""
+    mod = protocols.get_protocol(protocol)
+    rng = np.random.default_rng(seed)
+    rate = protocols.rate_hz(protocol)
+    n = int(sum(lengths))
+    x = rng.normal(0.0, 3.0, size=(n, len(mod.INPUTS))).astype(np.float32)
+    y = rng.normal(2.0, 1.0, size=(n, len(mod.TARGETS))).astype(np.float32)
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    time = np.concatenate([np.arange(m) / rate for m in lengths]).astype(np.float64)
+    names = ["O1", "O7", "letter_cup", "O2", "O3"]
+    splits = ["train", "test", "daily", "repeat", "train"]
+    trials = []
+    for i in range(len(lengths)):
+        meta = {}
+        if "stiffness" in mod.TARGETS:
+            k = np.float32(500.0 + 100.0 * i + rng.random())
+            y[offsets[i] : offsets[i + 1], mod.TARGETS.index("stiffness")] = k
+            meta["stiffness"] = float(k)
+        trials.append(Trial(names[i % 5], splits[i % 5], meta))
+    return Dataset(
+        protocol=protocol,
+        rate_hz=rate,
+        input_names=tuple(mod.INPUTS),
+        target_names=tuple(mod.TARGETS),
+        units=dict(mod.UNITS),
+        x=x,
+        y=y,
+        time=time,
+        offsets=offsets,
+        trials=tuple(trials),
+        meta={"seed": seed, "source": "hand-built"},
+    )
+
+
+@pytest.fixture
+def make_dataset():
+    return hand_built
+
+
+@pytest.fixture
+def sata_small():
+    return hand_built("sata")
+
+
+@pytest.fixture
+def bt_small():
+    return hand_built("bt", lengths=(40, 44))
