@@ -359,9 +359,8 @@ def restore_params(run_dir: Path, model, which: str = "best") -> tuple[Any, dict
             except Exception as err:  # noqa: BLE001
                 raise CheckpointError(f"{fitted_pkl}: corrupt fitted model ({type(err).__name__})") from None
             return params, meta
-        state, meta = _restore(mngr, step, None, run_dir)
-        if "params" not in state:
-            raise CheckpointError(f"{run_dir}: checkpoint of epoch {step} holds no parameters")
+        template = {"params": model.init(jax.random.key(0)), "epoch": jnp.asarray(0, jnp.int32)}
+        state, meta = _restore(mngr, step, template, run_dir)
         return state["params"], meta
     finally:
         mngr.close()

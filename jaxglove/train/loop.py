@@ -351,6 +351,11 @@ def train(
     input_names = tuple(cfg.inputs) if cfg.inputs else dataset.input_names
     x_raw, y_raw = select_channels(dataset, input_names, net.targets)
     check_model_inputs(net, len(input_names), input_names)
+    # The saved config is fully resolved: channels named, model targets filled in.
+    model_table = dict(cfg.model)
+    if "targets" in model_table and model_table["targets"] is None:
+        model_table["targets"] = list(net.targets)
+    cfg = dataclasses.replace(cfg, inputs=tuple(input_names), model=model_table)
     weights = tuple(float(v) for v in (cfg.loss_weights or net.loss_weights))
     if len(weights) != len(net.targets):
         raise JaxgloveError(f"loss_weights has {len(weights)} values but model '{net.name}' has {len(net.targets)} targets")
