@@ -263,7 +263,8 @@ def with_overrides(params: PneumaticParams, overrides: Mapping[str, float] | Non
 
 def params_to_dict(params: PneumaticParams) -> dict[str, float]:
     """All parameter values as plain floats, by ``PARAMS`` name (for dataset metadata)."""
-    return {k: float(getattr(params, k)) for k in PARAMS}
+    # str() of a float32 is its shortest round-tripping decimal (3.07e-07, not 3.0699999e-07).
+    return {k: float(str(np.float32(getattr(params, k)))) for k in PARAMS}
 
 
 @struct.dataclass
@@ -479,6 +480,10 @@ def simulate(
         "qpos": qpos,
         "gravity": grav,
     }
+
+
+simulate_jit = jax.jit(simulate, static_argnames=("settle_s",))
+"""``jax.jit(simulate)``, one cache shared by the SGPN protocol and its callers."""
 
 
 def fingertip_indices(finger: str) -> np.ndarray:
