@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from jaxglove.nn.core import dense_init
+from jaxglove.nn.core import dense_spec, sample
 
 
 class TemporalAttention(NamedTuple):
@@ -31,20 +31,22 @@ class TemporalAttention(NamedTuple):
     b_q: Float[Array, " d"]
 
 
-def temporal_attention_init(key: Array, features: int, query_size: int = 10, dtype: Any = None) -> TemporalAttention:
-    """Initialises each of the three linear maps like PyTorch ``nn.Linear``.
+def temporal_attention_spec(features: int, query_size: int = 10) -> TemporalAttention:
+    """Each of the three linear maps initialised like PyTorch ``nn.Linear``: ``U(-1/sqrt(in), 1/sqrt(in))``.
 
     Args:
-      key: PRNG key.
       features: ``D``, the size of ``H_hat_t`` (``hidden_size + 1`` in SATA-LSTM).
       query_size: ``Q``; the paper fixes it at 10.
-      dtype: parameter dtype (default float32, float64 under x64).
     """
-    k1, k2, k3 = jax.random.split(key, 3)
-    q = dense_init(k1, features, query_size, dtype)
-    h = dense_init(k2, features, features, dtype)
-    qq = dense_init(k3, query_size, features, dtype)
+    q = dense_spec(features, query_size)
+    h = dense_spec(features, features)
+    qq = dense_spec(query_size, features)
     return TemporalAttention(q.w, q.b, h.w, h.b, qq.w, qq.b)
+
+
+def temporal_attention_init(key: Array, features: int, query_size: int = 10, dtype: Any = None) -> TemporalAttention:
+    """Initialises `TemporalAttention` (see `temporal_attention_spec`); ``dtype`` defaults to float32/64."""
+    return sample(key, temporal_attention_spec(features, query_size), dtype)
 
 
 def temporal_attention(

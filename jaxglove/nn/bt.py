@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from jaxglove.config import ConfigError
-from jaxglove.nn.core import Dense, Model, check_positive, dense, dense_init
-from jaxglove.nn.lstm import LSTMState, lstm_layer_init
+from jaxglove.nn.core import Const, Dense, Model, check_positive, dense, dense_spec, sample
+from jaxglove.nn.lstm import LSTMState, lstm_layer_spec
 
 
 class BTLSTMLayer(NamedTuple):
@@ -218,15 +218,12 @@ def bt_lstm(params: BTLSTMParams, x: Float[Array, "t f"], bending_index: int = 6
     return dense(params.head, hs[-1])
 
 
-def bt_lstm_init(key: Array, cfg: BTLSTMConfig, dtype: Any = None) -> BTLSTMParams:
+def bt_lstm_spec(cfg: BTLSTMConfig) -> BTLSTMParams:
     """PyTorch LSTM initialisation for the gates, ``rho = rho_init``, PyTorch ``nn.Linear`` head."""
-    keys = jax.random.split(key, cfg.num_layers + 1)
     sizes = [cfg.num_features] + [cfg.hidden_size] * (cfg.num_layers - 1)
-    layers = []
-    for k, s in zip(keys[:-1], sizes):
-        lay = lstm_layer_init(k, s, cfg.hidden_size, dtype)
-        layers.append(BTLSTMLayer(*lay, jnp.asarray(rho_to_raw(cfg.rho_init), lay.w_ih.dtype)))
-    return BTLSTMParams(tuple(layers), dense_init(keys[-1], cfg.hidden_size, len(cfg.targets), dtype))
+    raw = Const((), rho_to_raw(cfg.rho_init))
+    layers = tuple(BTLSTMLayer(*lstm_layer_spec(s, cfg.hidden_size), raw) for s in sizes)
+    return BTLSTMParams(layers, dense_spec(cfg.hidden_size, len(cfg.targets)))
 
 
 def build_bt_lstm(cfg: BTLSTMConfig) -> Model:
@@ -241,8 +238,10 @@ def build_bt_lstm(cfg: BTLSTMConfig) -> Model:
     if not cfg.targets:
         raise ConfigError("model.targets: must name at least one target")
 
+    spec = bt_lstm_spec(cfg)
+
     def init(key: Array) -> BTLSTMParams:
-        return bt_lstm_init(key, cfg)
+        return sample(key, spec)
 
     def apply(params: BTLSTMParams, x: Float[Array, "t f"]) -> Float[Array, " y"]:
         return bt_lstm(params, x, cfg.bending_index, cfg.eps, cfg.unroll)

@@ -19,7 +19,7 @@ from jaxtyping import Array, Float
 
 from jaxglove.config import ConfigError
 from jaxglove.errors import JaxgloveError
-from jaxglove.nn.core import Dense, Model, check_positive, default_float, dense
+from jaxglove.nn.core import Const, Dense, Model, check_positive, default_float, dense, sample
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,10 +80,10 @@ def build_lr(cfg: LRConfig) -> Model:
         raise ConfigError("model.targets: must name at least one target")
     d, k = cfg.num_features * cfg.window, len(cfg.targets)
 
+    spec = Dense(Const((k, d), 0.0), Const((k,), 0.0))
+
     def init(key: Array) -> Dense:
-        del key
-        dtype = default_float()
-        return Dense(jnp.zeros((k, d), dtype), jnp.zeros((k,), dtype))
+        return sample(key, spec)
 
     def fit(x: Any, y: Any) -> Dense:
         x = jnp.asarray(x, default_float())

@@ -6,6 +6,7 @@ See ``docs/CONTRACTS.md`` (Estimators) for the contract that training, evaluatio
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any, Callable, NamedTuple
 
@@ -76,17 +77,63 @@ def default_float() -> Any:
     return jnp.asarray(0.0).dtype
 
 
-def uniform(key: Array, shape: tuple[int, ...], bound: float, dtype: Any = None) -> Array:
-    """Samples ``U(-bound, bound)`` in ``dtype`` (default: `default_float`)."""
-    dtype = default_float() if dtype is None else dtype
-    return jax.random.uniform(key, shape, dtype, -bound, bound)
+@dataclasses.dataclass(frozen=True)
+class Uniform:
+    """Spec of a parameter array drawn from ``U(-bound, bound)`` (a leaf of a params spec)."""
+
+    shape: tuple[int, ...]
+    bound: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Const:
+    """Spec of a parameter array filled with ``value`` (a leaf of a params spec)."""
+
+    shape: tuple[int, ...]
+    value: float
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _sample(key: Array, spec: Any, dtype: Any) -> Any:
+    leaves, treedef = jax.tree.flatten(spec)
+    sizes = [math.prod(leaf.shape) if isinstance(leaf, Uniform) else 0 for leaf in leaves]
+    u = jax.random.uniform(key, (max(sum(sizes), 1),), dtype, -1.0, 1.0)
+    out, start = [], 0
+    for leaf, n in zip(leaves, sizes):
+        if isinstance(leaf, Uniform):
+            out.append(u[start:start + n].reshape(leaf.shape) * jnp.asarray(leaf.bound, dtype))
+        else:
+            out.append(jnp.full(leaf.shape, leaf.value, dtype))
+        start += n
+    return jax.tree.unflatten(treedef, out)
+
+
+def sample(key: Array, spec: Any, dtype: Any = None) -> Any:
+    """Draws params from a spec pytree whose leaves are `Uniform` and `Const`.
+
+    All `Uniform` leaves come from one ``jax.random.uniform`` draw (sliced and scaled), so that
+    initialising a model compiles one random kernel instead of one per array.
+
+    Args:
+      key: PRNG key.
+      spec: pytree (NamedTuples, tuples) with `Uniform` / `Const` leaves.
+      dtype: parameter dtype (default: `default_float`).
+
+    Returns:
+      The params: ``spec`` with each leaf replaced by an array.
+    """
+    return _sample(key, spec, default_float() if dtype is None else jnp.dtype(dtype))
+
+
+def dense_spec(in_size: int, out_size: int) -> Dense:
+    """PyTorch ``nn.Linear`` initialisation: weight and bias ``U(-1/sqrt(in), 1/sqrt(in))``."""
+    bound = 1.0 / math.sqrt(in_size)
+    return Dense(Uniform((out_size, in_size), bound), Uniform((out_size,), bound))
 
 
 def dense_init(key: Array, in_size: int, out_size: int, dtype: Any = None) -> Dense:
-    """PyTorch ``nn.Linear`` initialisation: weight and bias ``U(-1/sqrt(in), 1/sqrt(in))``."""
-    kw, kb = jax.random.split(key)
-    bound = 1.0 / math.sqrt(in_size)
-    return Dense(uniform(kw, (out_size, in_size), bound, dtype), uniform(kb, (out_size,), bound, dtype))
+    """Initialises a `Dense` layer like PyTorch ``nn.Linear`` (see `dense_spec`)."""
+    return sample(key, dense_spec(in_size, out_size), dtype)
 
 
 def dense(params: Dense, x: Float[Array, " inp"]) -> Float[Array, " out"]:
@@ -101,10 +148,14 @@ def mlp(layers: tuple[Dense, ...], x: Float[Array, " inp"]) -> Float[Array, " ou
     return dense(layers[-1], x)
 
 
+def mlp_spec(sizes: tuple[int, ...]) -> tuple[Dense, ...]:
+    """`dense_spec` for each consecutive pair of ``sizes`` (input first, output last)."""
+    return tuple(dense_spec(a, b) for a, b in zip(sizes[:-1], sizes[1:]))
+
+
 def mlp_init(key: Array, sizes: tuple[int, ...], dtype: Any = None) -> tuple[Dense, ...]:
-    """`dense_init` for each consecutive pair of ``sizes`` (input first, output last)."""
-    keys = jax.random.split(key, len(sizes) - 1)
-    return tuple(dense_init(k, a, b, dtype) for k, a, b in zip(keys, sizes[:-1], sizes[1:]))
+    """Initialises the layers of `mlp` like PyTorch ``nn.Linear``."""
+    return sample(key, mlp_spec(sizes), dtype)
 
 
 def num_params(params: Params) -> int:

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from jaxglove.config import ConfigError
-from jaxglove.nn.core import Dense, Model, check_positive, dense, dense_init, uniform
+from jaxglove.nn.core import Dense, Model, Uniform, check_positive, dense, dense_spec, sample
 
 
 class LSTMLayer(NamedTuple):
@@ -42,23 +42,25 @@ class LSTMState(NamedTuple):
     c: Float[Array, " h"]
 
 
-def lstm_layer_init(key: Array, input_size: int, hidden_size: int, dtype: Any = None) -> LSTMLayer:
+def lstm_layer_spec(input_size: int, hidden_size: int) -> LSTMLayer:
     """PyTorch ``nn.LSTM`` initialisation: every weight and both biases ``U(-1/sqrt(H), 1/sqrt(H))``."""
     bound = 1.0 / math.sqrt(hidden_size)
-    k = jax.random.split(key, 4)
     g = 4 * hidden_size
     return LSTMLayer(
-        uniform(k[0], (g, input_size), bound, dtype),
-        uniform(k[1], (g, hidden_size), bound, dtype),
-        uniform(k[2], (g,), bound, dtype),
-        uniform(k[3], (g,), bound, dtype),
+        Uniform((g, input_size), bound), Uniform((g, hidden_size), bound), Uniform((g,), bound), Uniform((g,), bound)
     )
+
+
+def stacked_lstm_spec(input_size: int, hidden_size: int, num_layers: int, extra: int = 0) -> tuple[LSTMLayer, ...]:
+    """Specs of ``num_layers`` layers; layer 1 reads ``input_size + extra``, the others ``hidden_size + extra``."""
+    sizes = [input_size] + [hidden_size] * (num_layers - 1)
+    return tuple(lstm_layer_spec(s + extra, hidden_size) for s in sizes)
 
 
 def stacked_lstm_init(
     key: Array, input_size: int, hidden_size: int, num_layers: int, extra: int = 0, dtype: Any = None
 ) -> tuple[LSTMLayer, ...]:
-    """Initialises ``num_layers`` layers; layer 1 reads ``input_size``, the others ``hidden_size``.
+    """Initialises a stacked LSTM like PyTorch ``nn.LSTM`` (see `lstm_layer_spec`).
 
     Args:
       key: PRNG key.
@@ -67,10 +69,11 @@ def stacked_lstm_init(
       num_layers: number of stacked layers.
       extra: features appended to every layer's input (``sata_lstm`` appends ``s_hat``: 1).
       dtype: parameter dtype (default float32, float64 under x64).
+
+    Returns:
+      One `LSTMLayer` per layer.
     """
-    keys = jax.random.split(key, num_layers)
-    sizes = [input_size] + [hidden_size] * (num_layers - 1)
-    return tuple(lstm_layer_init(k, s + extra, hidden_size, dtype) for k, s in zip(keys, sizes))
+    return sample(key, stacked_lstm_spec(input_size, hidden_size, num_layers, extra), dtype)
 
 
 def lstm_zero_state(layer: LSTMLayer, dtype: Any = None) -> LSTMState:
@@ -172,14 +175,10 @@ class LSTMRegressor(NamedTuple):
     head: Dense
 
 
-def lstm_regressor_init(
-    key: Array, num_features: int, hidden_size: int, num_layers: int, num_outputs: int
-) -> LSTMRegressor:
-    """Initialises an `LSTMRegressor` (PyTorch initialisation for the LSTM and the head)."""
-    k1, k2 = jax.random.split(key)
+def lstm_regressor_spec(num_features: int, hidden_size: int, num_layers: int, num_outputs: int) -> LSTMRegressor:
+    """Spec of an `LSTMRegressor` (PyTorch initialisation for the LSTM and the head)."""
     return LSTMRegressor(
-        stacked_lstm_init(k1, num_features, hidden_size, num_layers),
-        dense_init(k2, hidden_size, num_outputs),
+        stacked_lstm_spec(num_features, hidden_size, num_layers), dense_spec(hidden_size, num_outputs)
     )
 
 
@@ -225,8 +224,10 @@ def build_lstm(cfg: LSTMConfig, name: str = "lstm") -> Model:
     """Builds the ``lstm`` (or ``lstm_boa``) `Model` from its config."""
     check_positive(cfg, "num_features", "window", "hidden_size", "num_layers", "unroll")
 
+    spec = lstm_regressor_spec(cfg.num_features, cfg.hidden_size, cfg.num_layers, len(cfg.targets))
+
     def init(key: Array) -> LSTMRegressor:
-        return lstm_regressor_init(key, cfg.num_features, cfg.hidden_size, cfg.num_layers, len(cfg.targets))
+        return sample(key, spec)
 
     def apply(params: LSTMRegressor, x: Float[Array, "t f"]) -> Float[Array, " y"]:
         return lstm_regressor(params, x, cfg.unroll)

@@ -8,7 +8,7 @@ import importlib
 from jaxtyping import Array, Float
 
 from jaxglove.config import ConfigError
-from jaxglove.nn.core import Dense, Model, check_positive, mlp, mlp_init
+from jaxglove.nn.core import Dense, Model, check_positive, mlp, mlp_spec, sample
 
 FINGERS = ("thumb", "index", "middle", "ring", "pinky")
 JOINTS = ("metacarpal", "proximal", "intermediate", "distal", "tip")
@@ -51,8 +51,10 @@ def build_fc(cfg: FCConfig) -> Model:
         raise ConfigError("model.targets: must name at least one target")
     sizes = (cfg.num_features * cfg.window, *cfg.hidden_sizes, len(cfg.targets))
 
+    spec = mlp_spec(sizes)
+
     def init(key: Array) -> tuple[Dense, ...]:
-        return mlp_init(key, sizes)
+        return sample(key, spec)
 
     def apply(params: tuple[Dense, ...], x: Float[Array, "t f"]) -> Float[Array, " y"]:
         return mlp(params, x.reshape(-1))
@@ -102,8 +104,10 @@ def build_sgpn(cfg: SGPNConfig) -> Model:
         raise ConfigError("model.targets: must name at least one target")
     sizes = (cfg.num_features * cfg.window, *([cfg.hidden_size] * cfg.num_layers), len(targets))
 
+    spec = mlp_spec(sizes)
+
     def init(key: Array) -> tuple[Dense, ...]:
-        return mlp_init(key, sizes)
+        return sample(key, spec)
 
     def apply(params: tuple[Dense, ...], x: Float[Array, "t f"]) -> Float[Array, " y"]:
         return mlp(params, x.reshape(-1))

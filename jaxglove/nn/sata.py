@@ -10,19 +10,18 @@ from __future__ import annotations
 import dataclasses
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from jaxglove.nn.attention import TemporalAttention, temporal_attention, temporal_attention_init
-from jaxglove.nn.core import Dense, ForceStiffness, Model, check_positive, dense, dense_init
+from jaxglove.nn.attention import TemporalAttention, temporal_attention, temporal_attention_spec
+from jaxglove.nn.core import Dense, ForceStiffness, Model, check_positive, dense, dense_spec, sample
 from jaxglove.nn.lstm import (
     LSTMLayer,
     LSTMRegressor,
     lstm_layer,
     lstm_regressor,
-    lstm_regressor_init,
-    stacked_lstm_init,
+    lstm_regressor_spec,
+    stacked_lstm_spec,
 )
 
 TARGETS = ("force", "stiffness")
@@ -168,15 +167,16 @@ def build_sata_lstm(cfg: SATAConfig) -> Model:
         "stiffness_num_layers", "query_size", "unroll",
     )
 
+    d = cfg.hidden_size + 1
+    spec = SATAParams(
+        lstm_regressor_spec(cfg.num_features, cfg.stiffness_hidden_size, cfg.stiffness_num_layers, 1),
+        stacked_lstm_spec(cfg.num_features, cfg.hidden_size, cfg.num_layers, extra=1),
+        temporal_attention_spec(d, cfg.query_size),
+        dense_spec(d, 1),
+    )
+
     def init(key: Array) -> SATAParams:
-        k = jax.random.split(key, 4)
-        d = cfg.hidden_size + 1
-        return SATAParams(
-            lstm_regressor_init(k[0], cfg.num_features, cfg.stiffness_hidden_size, cfg.stiffness_num_layers, 1),
-            stacked_lstm_init(k[1], cfg.num_features, cfg.hidden_size, cfg.num_layers, extra=1),
-            temporal_attention_init(k[2], d, cfg.query_size),
-            dense_init(k[3], d, 1),
-        )
+        return sample(key, spec)
 
     def apply(params: SATAParams, x: Float[Array, "t f"]) -> ForceStiffness:
         return sata_lstm(params, x, cfg.unroll)
@@ -245,12 +245,13 @@ def build_lstm_stiffness(cfg: LSTMStiffnessConfig) -> Model:
         "stiffness_num_layers", "unroll",
     )
 
+    spec = LSTMStiffnessParams(
+        lstm_regressor_spec(cfg.num_features, cfg.stiffness_hidden_size, cfg.stiffness_num_layers, 1),
+        lstm_regressor_spec(cfg.num_features + 1, cfg.hidden_size, cfg.num_layers, 1),
+    )
+
     def init(key: Array) -> LSTMStiffnessParams:
-        k1, k2 = jax.random.split(key)
-        return LSTMStiffnessParams(
-            lstm_regressor_init(k1, cfg.num_features, cfg.stiffness_hidden_size, cfg.stiffness_num_layers, 1),
-            lstm_regressor_init(k2, cfg.num_features + 1, cfg.hidden_size, cfg.num_layers, 1),
-        )
+        return sample(key, spec)
 
     def apply(params: LSTMStiffnessParams, x: Float[Array, "t f"]) -> ForceStiffness:
         return lstm_stiffness(params, x, cfg.unroll)
