@@ -432,10 +432,11 @@ def train(
         rec = {"epoch": epoch, "train_loss": loss, "val_loss": val, "best_val_loss": best_val,
                "best_epoch": best_epoch, "time_s": round(time.perf_counter() - t0, 4)}
         if run is not None:
+            # Log first: on resume, lines past the latest checkpoint are dropped.
+            run.log(rec)
             last = epoch == cfg.epochs - 1
             if improved or last or (epoch + 1) % cfg.checkpoint_every == 0:
                 run.save(epoch, params, opt_state, init_key(cfg.seed), rec)
-            run.log(rec)
         history.append(rec)
         if progress_fn is not None:
             progress_fn(epoch, rec)
