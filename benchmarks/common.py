@@ -1,0 +1,144 @@
+"""Timing helpers shared by the benchmark suites: device names, synchronised medians, result rows.
+
+Every suite times jaxglove and its peer in the same process, after warm-up, as the median of
+repeats; ``ratio = peer_s / jaxglove_s`` (above 1: jaxglove is faster).
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import time
+from typing import Any, Callable
+
+import jax
+
+ROW_KEYS = ("name", "device", "jaxglove_s", "peer", "peer_s", "ratio")
+
+
+def cpu_name() -> str:
+    """``cpu: <model name> x<N> cores`` from /proc/cpuinfo (the platform's name elsewhere)."""
+    name = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    name = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return f"cpu: {name} x{n} cores"
+
+
+def device_name() -> str:
+    """The device jax computes on by default: ``gpu: NVIDIA H100 80GB HBM3`` or `cpu_name`."""
+    dev = jax.devices()[0]
+    if dev.platform == "cpu":
+        return cpu_name()
+    return f"{dev.platform}: {dev.device_kind}"
+
+
+def torch_device() -> Any:
+    """``torch.device("cuda")`` when CUDA is available, else cpu."""
+    import torch
+
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def torch_sync(device: Any = None) -> None:
+    """Waits for queued CUDA work (no-op on cpu)."""
+    import torch
+
+    if torch.cuda.is_available() and (device is None or getattr(device, "type", "cuda") == "cuda"):
+        torch.cuda.synchronize()
+
+
+def jax_sync(x: Any) -> Any:
+    """`jax.block_until_ready` on a pytree."""
+    return jax.block_until_ready(x)
+
+
+def median_time(
+    fn: Callable[[], Any],
+    sync: Callable[[Any], Any],
+    repeats: int = 5,
+    number: int = 1,
+    warmup: int = 2,
+    min_time: float = 0.0,
+) -> float:
+    """Median over ``repeats`` of the per-call wall time of ``fn`` (called ``number`` times per repeat).
+
+    Args:
+      fn: the work; its result is passed to ``sync`` before the clock stops.
+      sync: blocks until the work is done (`jax_sync`, or ``lambda _: torch_sync()``).
+      repeats: timed repeats; the median is returned.
+      number: calls per repeat (for sub-millisecond work); only the last result is synchronised,
+        the calls before it queue asynchronously as they would in a loop.
+      warmup: untimed calls first (compilation, caches, cuDNN autotuning).
+      min_time: raise ``number`` until one repeat takes at least this many seconds.
+
+    Returns:
+      Seconds per call.
+    """
+    for _ in range(warmup):
+        sync(fn())
+    if min_time > 0:
+        while True:
+            t0 = time.perf_counter()
+            for _ in range(number):
+                out = fn()
+            sync(out)
+            if time.perf_counter() - t0 >= min_time or number >= 1 << 20:
+                break
+            number *= 2
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(number):
+            out = fn()
+        sync(out)
+        times.append((time.perf_counter() - t0) / number)
+    return statistics.median(times)
+
+
+def row(name: str, jaxglove_s: float, peer: str, peer_s: float | None, device: str | None = None, **extra) -> dict:
+    """A result row; ``ratio = peer_s / jaxglove_s`` (None when the peer was not timed)."""
+    ratio = None if peer_s is None or not jaxglove_s else peer_s / jaxglove_s
+    r = {
+        "name": name,
+        "device": device or device_name(),
+        "jaxglove_s": jaxglove_s,
+        "peer": peer,
+        "peer_s": peer_s,
+        "ratio": ratio,
+    }
+    r.update(extra)
+    return r
+
+
+def fmt_s(s: float | None) -> str:
+    """Seconds in a readable unit."""
+    if s is None:
+        return "-"
+    if s < 1e-3:
+        return f"{s * 1e6:.1f} us"
+    if s < 1:
+        return f"{s * 1e3:.2f} ms"
+    return f"{s:.2f} s"
+
+
+def markdown_table(rows: list[dict]) -> str:
+    """The rows as a markdown table (name, jaxglove, peer, peer time, ratio, notes)."""
+    lines = [
+        "| name | device | jaxglove | peer | peer time | ratio (peer/jaxglove) | notes |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        ratio = "-" if r.get("ratio") is None else f"{r['ratio']:.2f}x"
+        lines.append(
+            f"| {r['name']} | {r['device']} | {fmt_s(r['jaxglove_s'])} | {r['peer']} | "
+            f"{fmt_s(r['peer_s'])} | {ratio} | {r.get('note', '')} |"
+        )
+    return "\n".join(lines)
