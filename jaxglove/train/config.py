@@ -38,7 +38,9 @@ class TrainConfig:
       noise_std: std of Gaussian noise added to the normalised training inputs (augmentation; 0: off).
       loss_weights: per-target loss weights replacing the model's ``loss_weights`` (default: model's).
       eval_batch_size: windows per batch for validation and evaluation.
-      checkpoint_every: epochs between "latest" checkpoints (the best is always checked every epoch).
+      checkpoint_every: epochs between checkpoints; each writes the latest state and, if a better
+        epoch came since the last one, that epoch's state (kept in device memory until then), so the
+        best epoch is never lost. The last epoch is always written.
       fit_max_windows: non-gradient models (``lr``, ``rf``) are fitted on at most this many training
         windows, drawn uniformly at random (seeded) when there are more.
     """

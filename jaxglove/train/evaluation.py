@@ -179,6 +179,7 @@ def evaluate(
         head = M.regression_metrics(p.y_true[:, 0], p.y_pred[:, 0], mape_min)
         out["unit"] = units[names[0]]
     out.update({k: head[k] for k in ("rmse", "mae", "mape")})
+    out["abs_error_std"] = M._f(np.std(np.abs(p.y_pred[:, 0] - p.y_true[:, 0])))
     out["targets"] = {n: M.regression_metrics(p.y_true[:, j], p.y_pred[:, j], mape_min) for j, n in enumerate(names)}
     objects = np.array([dataset.trials[i].object for i in p.trial])
     err0 = p.y_pred[:, 0] - p.y_true[:, 0]

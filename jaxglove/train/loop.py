@@ -415,28 +415,37 @@ def train(
         bv = meta.get("best_val_loss")
         best_val, best_epoch = (math.inf if bv is None else float(bv)), int(meta["best_epoch"])
     history = []
+    pending = None  # (epoch, params, opt_state, rec) of a best epoch not yet on disk
     for epoch in range(start, cfg.epochs):
         t0 = time.perf_counter()
         params, opt_state, loss = epoch_fn(params, opt_state, epoch_key(cfg.seed, epoch), xn, yn, d_train_ends)
         loss = float(loss)
         val = float(val_loss_fn(params, xn, yn, val_b, val_m)) if val_b.shape[0] else loss
         if not (math.isfinite(loss) and math.isfinite(val)):
-            where = f"; the last good checkpoint (epoch {run.last_saved}) is kept in {run.run_dir}" if run and run.last_saved is not None else ""
+            where = ""
+            if run is not None and run.last_saved is not None:
+                where = f"; the last good checkpoint (epoch {run.last_saved}) is kept in {run.run_dir}"
             raise TrainingDiverged(
                 f"training diverged at epoch {epoch}: loss is {loss} (learning_rate={cfg.learning_rate}){where}"
             )
         improved = val < best_val
         if improved:
             best_val, best_epoch = val, epoch
-            best_params = jax.tree.map(jnp.copy, params) if run is None else None
         rec = {"epoch": epoch, "train_loss": loss, "val_loss": val, "best_val_loss": best_val,
                "best_epoch": best_epoch, "time_s": round(time.perf_counter() - t0, 4)}
+        if improved:
+            # Copies: the live buffers are donated to the next epoch.
+            pending = (epoch, jax.tree.map(jnp.copy, params), jax.tree.map(jnp.copy, opt_state), rec)
+            if run is None:
+                best_params = pending[1]
         if run is not None:
             # Log first: on resume, lines past the latest checkpoint are dropped.
             run.log(rec)
-            last = epoch == cfg.epochs - 1
-            if improved or last or (epoch + 1) % cfg.checkpoint_every == 0:
+            if epoch == cfg.epochs - 1 or (epoch + 1) % cfg.checkpoint_every == 0:
+                if pending is not None and pending[0] != epoch:
+                    run.save(pending[0], pending[1], pending[2], init_key(cfg.seed), pending[3])
                 run.save(epoch, params, opt_state, init_key(cfg.seed), rec)
+                pending = None
         history.append(rec)
         if progress_fn is not None:
             progress_fn(epoch, rec)

@@ -1,0 +1,74 @@
+"""``jaxglove reproduce {sata,bt,sgpn}``: a paper's experiments end to end (data, models, tables, figures)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from jaxglove.errors import JaxgloveError
+
+_PAPERS = ("sata", "bt", "sgpn")
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "reproduce",
+        help="reproduce a paper: simulate, train every model, evaluate, write tables and figures",
+        description="Simulate the paper's protocol (or reuse --data), train every model of the paper from "
+        "configs/<model>.toml, evaluate them, and write DIR/results.json, DIR/tables.md, PNG figures and "
+        "one run directory per model (DIR/runs/<model>). --quick is a CPU-sized version (minutes); the "
+        "full protocol is meant for a GPU.",
+    )
+    p.add_argument("paper", metavar="{sata,bt,sgpn}", help="which paper")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--quick", action="store_true", help="CPU-sized: quick dataset, fewer epochs, larger stride, smaller nets")
+    p.add_argument("--data", default=None, metavar="DIR", help="use this dataset instead of simulating")
+    p.add_argument("--models", default=None, metavar="LIST", help="comma-separated subset of the paper's models")
+    p.add_argument("--set", action="append", default=[], dest="overrides", metavar="KEY=VALUE",
+                   help="config override for every model (after --quick's), e.g. epochs=3; repeatable")
+    p.add_argument("--seed", type=int, default=0, help="protocol seed when simulating (default 0)")
+    p.add_argument("--no-t-study", action="store_true", help="skip the SATA T = 20/40/60 study")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.paper not in _PAPERS:
+        raise JaxgloveError(f"unknown paper '{args.paper}' (choose from {', '.join(_PAPERS)})")
+    from jaxglove.train.reproduce import PAPERS, reproduce
+
+    models = [m.strip() for m in args.models.split(",") if m.strip()] if args.models else None
+    n = len(models) if models else len(PAPERS[args.paper]["models"])
+    if args.paper == "sata" and not args.no_t_study and (models is None or "sata_lstm" in models):
+        n += 2
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, desc=f"reproduce {args.paper}", unit="model", file=sys.stderr, dynamic_ncols=True)
+
+    def progress(stage: str, info: dict) -> None:
+        if bar is None:
+            return
+        if stage == "simulate":
+            bar.set_postfix_str(f"simulating {info['protocol']}")
+        elif stage == "model":
+            bar.set_postfix_str(f"{info['model']}")
+        elif stage == "epoch":
+            loss = info.get("train_loss")
+            bar.set_postfix_str(f"{info['model']} epoch {info['epoch'] + 1} loss {loss:.4g}" if loss == loss and loss is not None
+                                else f"{info['model']} fitted")
+        elif stage in ("done", "t_done"):
+            bar.update(1)
+    try:
+        res = reproduce(args.paper, args.out, quick=args.quick, data=args.data, models=models,
+                        overrides=args.overrides, seed=args.seed, t_study=not args.no_t_study, progress_fn=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    for k, v in res["models"].items():
+        print(f"{k:<16} RMSE {v['rmse']:.4f}  MAE {v['mae']:.4f}  MAPE {v['mape'] if v['mape'] is None else round(v['mape'], 1)}")
+    for k, v in res.get("orderings", {}).items():
+        print(f"{k}: {'-' if v is None else ('holds' if v else 'does NOT hold')}")
+    print(f"{args.out}: results.json, tables.md, figures ({res['wall_time_s'].get('total_s', 0):.0f} s)")
+    return 0

@@ -1,0 +1,535 @@
+"""``reproduce``: one paper's experiments end to end: data, every model, tables and figures.
+
+For a paper (``sata``, ``bt`` or ``sgpn``) this simulates the protocol (or reuses a dataset), trains
+every model of the paper from ``configs/<model>.toml``, evaluates each on the paper's splits and
+writes::
+
+    DIR/data/            the dataset (unless --data was given)
+    DIR/runs/<model>/    one run directory per model (usable by ``jaxglove evaluate``)
+    DIR/results.json     models -> name -> {rmse, mae, mape, ...} and the paper's extra experiments
+    DIR/tables.md        the paper's tables, from this run
+    DIR/*.png            the figures
+
+Quick mode (``quick=True``) is the same pipeline scaled to a 2-core CPU in minutes: the protocol's
+quick dataset, fewer epochs, a larger stride between training windows, a larger batch with a larger
+learning rate, smaller networks, and a smaller T study; `QUICK` lists every change, and they are
+written into ``results.json`` (``quick_changes``). The full protocol (the papers' epochs and sizes) is
+meant for a GPU.
+
+This module is impure host code (files, timing, plots).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from jaxglove.config import CONFIG_DIR
+from jaxglove.data.dataset import Dataset
+from jaxglove.errors import JaxgloveError
+
+# paper -> (results key, config file) in table order, the splits evaluated, the evaluation models of
+# the extra tables.
+PAPERS: dict[str, dict[str, Any]] = {
+    "sata": {
+        "models": [("lr", "lr"), ("rf", "rf"), ("fc", "fc"), ("lstm", "lstm"), ("lstm_stiffness", "lstm_stiffness"),
+                   ("sata_lstm", "sata_lstm")],
+        "splits": ("test", "daily", "repeat"),
+        "labels": {"lr": "LR", "rf": "RF", "fc": "FC", "lstm": "LSTM", "lstm_stiffness": "LSTM+Stiffness",
+                   "sata_lstm": "SATA-LSTM"},
+    },
+    "bt": {
+        "models": [("lstm", "lstm_bt"), ("lstm_boa", "lstm_boa"), ("bt_lstm", "bt_lstm")],
+        "splits": ("test", "dynamic", "repeat"),
+        "labels": {"lstm": "LSTM", "lstm_boa": "LSTM+BoA", "bt_lstm": "BT-LSTM"},
+    },
+    "sgpn": {
+        "models": [("sgpn", "sgpn")],
+        "splits": ("test",),
+        "labels": {"sgpn": "SGPN"},
+    },
+}
+
+# Quick mode: config overrides per paper (all models) and per model, in --set syntax.
+QUICK: dict[str, dict[str, list[str]]] = {
+    "sata": {
+        "*": ["stride=8", "batch_size=64", "learning_rate=3e-3", "val_fraction=0.15", "checkpoint_every=5"],
+        "lr": ["fit_max_windows=20000"],
+        "rf": ["fit_max_windows=4000", "model.n_estimators=30", "model.max_depth=12", "model.max_features=0.3"],
+        "fc": ["epochs=40"],
+        "lstm": ["epochs=25", "model.hidden_size=32"],
+        "lstm_stiffness": ["epochs=25", "model.hidden_size=32", "model.stiffness_hidden_size=32"],
+        "sata_lstm": ["epochs=25", "model.hidden_size=32", "model.stiffness_hidden_size=32"],
+    },
+    "bt": {
+        "*": ["stride=8", "batch_size=64", "learning_rate=3e-3", "val_fraction=0.15", "epochs=25", "checkpoint_every=5",
+              "model.hidden_size=32", "model.num_layers=2"],
+    },
+    "sgpn": {
+        "*": ["epochs=100", "checkpoint_every=20"],
+    },
+}
+T_STUDY = (20, 40, 60)
+EXTREMES_K = 5000
+QUICK_EXTREMES_K = 500
+
+
+def _overrides(paper: str, key: str, quick: bool, extra: Sequence[str]) -> list[str]:
+    out: list[str] = []
+    if quick:
+        out += QUICK[paper].get("*", []) + QUICK[paper].get(key, [])
+    return out + list(extra)
+
+
+def _sub(d: dict, keys: Sequence[str]) -> dict:
+    return {k: d.get(k) for k in keys}
+
+
+def _time_per_estimate(run, n: int = 200) -> float:
+    """Mean wall time (s) of one jitted single-window estimate on this machine."""
+    import jax
+    import jax.numpy as jnp
+
+    model, params, _, _ = run
+    t = int(getattr(model.config, "window", 1) or 1)
+    f = len(run.config.inputs)
+    fn = jax.jit(model.predict)
+    x = jnp.zeros((t, f), jnp.float32)
+    fn(params, x).block_until_ready()
+    t0 = time.perf_counter()
+    for _ in range(n):
+        fn(params, x).block_until_ready()
+    return (time.perf_counter() - t0) / n
+
+
+def reproduce(
+    paper: str,
+    out: str | Path,
+    *,
+    quick: bool = False,
+    data: str | Path | None = None,
+    models: Sequence[str] | None = None,
+    overrides: Sequence[str] = (),
+    seed: int = 0,
+    t_study: bool = True,
+    config_dir: str | Path | None = None,
+    progress_fn: Callable[[str, dict], None] | None = None,
+) -> dict:
+    """Reproduces one paper's results on jaxglove's simulated plant (impure host driver).
+
+    Args:
+      paper: ``sata``, ``bt`` or ``sgpn``.
+      out: output directory.
+      quick: the CPU-sized version (see `QUICK`).
+      data: a dataset directory to use instead of simulating the protocol.
+      models: results keys to run (default: all of the paper's models).
+      overrides: extra ``--set`` overrides applied to every model's config (after quick's).
+      seed: protocol seed when simulating.
+      t_study: run the SATA T = 20/40/60 study.
+      config_dir: where ``<model>.toml`` live (default: the repository's ``configs/``).
+      progress_fn: called as ``progress_fn(stage, info)`` (``stage`` ``"model"``, ``"epoch"``...).
+
+    Returns:
+      The ``results.json`` dict.
+    """
+    from jaxglove.data import load, save
+    from jaxglove.train import evaluate, load_run, train
+    from jaxglove.train.config import load_config, to_dict
+
+    if paper not in PAPERS:
+        raise JaxgloveError(f"unknown paper '{paper}' (choose from {', '.join(PAPERS)})")
+    spec = PAPERS[paper]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    config_dir = Path(config_dir) if config_dir else CONFIG_DIR
+    progress = progress_fn or (lambda stage, info: None)
+    wall: dict[str, float] = {}
+    t_all = time.perf_counter()
+
+    # ---- data
+    t0 = time.perf_counter()
+    if data is not None:
+        ds = load(data)
+        data_dir = Path(data)
+    elif (out / "data" / "dataset.json").exists():
+        ds = load(out / "data")
+        data_dir = out / "data"
+    else:
+        from jaxglove.data.protocols import get_protocol
+
+        progress("simulate", {"protocol": paper})
+        ds = get_protocol(paper).simulate(seed=seed, quick=quick, progress=False)
+        data_dir = save(ds, out / "data", overwrite=True)
+    if ds.protocol != paper:
+        raise JaxgloveError(f"{data_dir}: a '{ds.protocol}' dataset, not '{paper}'")
+    wall["data_s"] = time.perf_counter() - t0
+
+    selected = [(k, c) for k, c in spec["models"] if models is None or k in models]
+    if models is not None:
+        unknown = sorted(set(models) - {k for k, _ in spec["models"]})
+        if unknown:
+            raise JaxgloveError(f"unknown model '{unknown[0]}' for {paper} (choose from {', '.join(k for k, _ in spec['models'])})")
+    splits = [s for s in spec["splits"] if len(ds.trial_indices(s))]
+    results: dict[str, Any] = {
+        "paper": paper,
+        "quick": quick,
+        "data": str(data_dir),
+        "num_trials": {s: int(len(ds.trial_indices(s))) for s in sorted({t.split for t in ds.trials})},
+        "quick_changes": {k: v for k, v in QUICK[paper].items()} if quick else {},
+        "models": {},
+        "configs": {},
+        "wall_time_s": wall,
+    }
+    evals: dict[str, dict[str, dict]] = {}
+    runs = {}
+    for key, cfg_name in selected:
+        t0 = time.perf_counter()
+        cfg = load_config(config_dir / f"{cfg_name}.toml", _overrides(paper, key, quick, overrides))
+        run_dir = out / "runs" / key
+        progress("model", {"model": key, "epochs": cfg.epochs})
+        if not _complete(run_dir, cfg.epochs):
+            opts = {k: v for k, v in to_dict(cfg).items() if k not in ("model", "epochs", "protocol")}
+            train(ds, model=cfg.model, epochs=cfg.epochs, protocol=cfg.protocol, run_dir=run_dir,
+                  resume=run_dir.exists(), progress_fn=lambda e, rec, k=key: progress("epoch", {"model": k, **rec}),
+                  **opts)
+        wall[f"train_{key}_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        run = load_run(run_dir)
+        runs[key] = run
+        k_ext = QUICK_EXTREMES_K if quick else EXTREMES_K
+        evals[key] = {s: evaluate(run, ds, s, extremes_k=k_ext) for s in splits}
+        wall[f"eval_{key}_s"] = time.perf_counter() - t0
+        test = evals[key]["test"]
+        results["models"][key] = {**_sub(test, ("rmse", "mae", "mape", "unit", "n_windows")),
+                                  "epochs": cfg.epochs, "train_time_s": round(wall[f"train_{key}_s"], 2)}
+        results["configs"][key] = to_dict(cfg)
+        progress("done", {"model": key, "rmse": test["rmse"]})
+
+    extra = {"sata": _sata_extras, "bt": _bt_extras, "sgpn": _sgpn_extras}[paper]
+    extra(results, evals, ds, quick=quick)
+    if paper == "sata" and t_study and (models is None or "sata_lstm" in models):
+        results["t_study"] = _t_study(ds, out, config_dir, quick, overrides, progress, wall)
+    results["orderings"] = _orderings(paper, results)
+    wall["total_s"] = time.perf_counter() - t_all
+    results["wall_time_s"] = {k: round(v, 2) for k, v in wall.items()}
+    (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+    (out / "tables.md").write_text(tables_markdown(results))
+    try:
+        figures(paper, results, evals, ds, runs, out)
+    except Exception as err:  # noqa: BLE001 - a plotting failure must not lose the results
+        results["figures_error"] = f"{type(err).__name__}: {err}"
+        (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+    return results
+
+
+def _complete(run_dir: Path, epochs: int) -> bool:
+    path = run_dir / "metrics.jsonl"
+    if not path.exists():
+        return False
+    lines = [l for l in path.read_text().splitlines() if l.strip()]
+    if not lines:
+        return False
+    try:
+        last = json.loads(lines[-1])
+    except json.JSONDecodeError:
+        return False
+    return bool(last.get("fit_windows")) or last.get("epoch") == epochs - 1
+
+
+def _metrics3(ev: dict) -> dict:
+    return _sub(ev, ("rmse", "mae", "mape"))
+
+
+def _sata_extras(results: dict, evals: dict, ds: Dataset, quick: bool) -> None:
+    results["per_object"] = {k: {o: v["rmse"] for o, v in e["test"]["per_object"].items()} for k, e in evals.items()}
+    results["stiffness"] = {
+        k: {"rmse": e["test"]["targets"]["stiffness"]["rmse"],
+            "per_object": {o: v["rmse"] for o, v in e["test"].get("per_object_stiffness", {}).items()}}
+        for k, e in evals.items() if "stiffness" in e["test"]["targets"]
+    }
+    results["repeat"] = {k: _metrics3(e["repeat"]) for k, e in evals.items() if "repeat" in e}
+    results["daily"] = {k: {o: v["rmse"] for o, v in e["daily"]["per_object"].items()} for k, e in evals.items() if "daily" in e}
+    results["worst_trials"] = {k: e["test"]["worst_trials"] for k, e in evals.items()}
+
+
+def _bt_extras(results: dict, evals: dict, ds: Dataset, quick: bool) -> None:
+    results["per_size"] = {k: {o: v["rmse"] for o, v in e["test"]["per_object"].items()} for k, e in evals.items()}
+    results["per_angle_range"] = {k: e["test"].get("per_angle_range", []) for k, e in evals.items()}
+    results["per_force_range"] = {k: e["test"]["per_force_range"] for k, e in evals.items()}
+    results["bending_change"] = {k: e["test"].get("bending_change") for k, e in evals.items()}
+    if quick:
+        results["bending_change_note"] = f"quick mode: {QUICK_EXTREMES_K} windows instead of the paper's {EXTREMES_K}"
+    results["dynamic"] = {k: _metrics3(e["dynamic"]) for k, e in evals.items() if "dynamic" in e}
+    results["repeat"] = {k: {**_metrics3(e["repeat"]), "std": e["repeat"].get("abs_error_std")} for k, e in evals.items()
+                         if "repeat" in e}
+    results["worst_trials"] = {k: e["test"]["worst_trials"] for k, e in evals.items()}
+
+
+def _sgpn_extras(results: dict, evals: dict, ds: Dataset, quick: bool) -> None:
+    e = evals.get("sgpn")
+    if e:
+        results["table2"] = e["test"].get("fingertips", {})
+        results["table2_unit"] = e["test"].get("fingertip_unit")
+
+
+def _t_study(ds, out: Path, config_dir: Path, quick: bool, overrides, progress, wall) -> dict:
+    """SATA IV-C: SATA-LSTM at T = 20, 40, 60 (T = 40 reuses the main run): RMSE and time per estimate."""
+    from jaxglove.train import evaluate, load_run, train
+    from jaxglove.train.config import load_config, to_dict
+
+    study = {}
+    for t in T_STUDY:
+        t0 = time.perf_counter()
+        extra = _overrides("sata", "sata_lstm", quick, overrides)
+        cfg = load_config(config_dir / "sata_lstm.toml", extra + [f"model.window={t}"])
+        # T = 40 is the main SATA-LSTM run (the same config); the others are trained alike.
+        run_dir = out / "runs" / ("sata_lstm" if t == 40 else f"sata_lstm_T{t}")
+        progress("model", {"model": f"sata_lstm T={t}", "epochs": cfg.epochs})
+        if not _complete(run_dir, cfg.epochs):
+            opts = {k: v for k, v in to_dict(cfg).items() if k not in ("model", "epochs", "protocol")}
+            train(ds, model=cfg.model, epochs=cfg.epochs, protocol=cfg.protocol, run_dir=run_dir,
+                  resume=run_dir.exists(), progress_fn=lambda e, rec, t=t: progress("epoch", {"model": f"T={t}", **rec}),
+                  **opts)
+        run = load_run(run_dir)
+        ev = evaluate(run, ds, "test")
+        study[str(t)] = {"rmse": ev["rmse"], "mae": ev["mae"], "time_per_estimate_s": _time_per_estimate(run),
+                         "epochs": cfg.epochs, "run": str(run_dir.relative_to(out))}
+        wall[f"t_study_T{t}_s"] = time.perf_counter() - t0
+        if t != 40:
+            progress("t_done", {"T": t})
+    return study
+
+
+def _orderings(paper: str, results: dict) -> dict:
+    m = {k: v["rmse"] for k, v in results["models"].items()}
+
+    def lt(a, b, le=False):
+        if a not in m or b not in m or m[a] is None or m[b] is None:
+            return None
+        return bool(m[a] <= m[b]) if le else bool(m[a] < m[b])
+
+    if paper == "sata":
+        return {"sata_lstm < lstm": lt("sata_lstm", "lstm"), "lstm_stiffness < lstm": lt("lstm_stiffness", "lstm"),
+                "lstm < lr": lt("lstm", "lr"), "sata_lstm < lstm_stiffness": lt("sata_lstm", "lstm_stiffness")}
+    if paper == "bt":
+        return {"bt_lstm <= lstm_boa": lt("bt_lstm", "lstm_boa", le=True), "bt_lstm < lstm": lt("bt_lstm", "lstm"),
+                "lstm_boa < lstm": lt("lstm_boa", "lstm")}
+    return {}
+
+
+# ----------------------------------------------------------------------------------------------------
+# Tables
+
+
+def _n(v, nd=3) -> str:
+    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{nd}f}"
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join("---" for _ in header) + " |"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def tables_markdown(results: dict) -> str:
+    """The paper's tables from a ``results.json`` dict, as Markdown."""
+    paper = results["paper"]
+    labels = PAPERS[paper]["labels"]
+    mode = "quick mode (CPU-sized; see quick_changes in results.json)" if results["quick"] else "full protocol"
+    parts = [f"# {paper.upper()} reproduction on jaxglove's simulated plant ({mode})\n"]
+    models = results["models"]
+    unit = next((v.get("unit") for v in models.values()), "")
+    if paper in ("sata", "bt"):
+        parts.append(f"## Fingertip force estimation, test split (SATA Table III / BT Table I)\n")
+        parts.append(_table(["model", f"RMSE ({unit})", f"MAE ({unit})", "MAPE (%)"],
+                            [[labels.get(k, k), _n(v["rmse"]), _n(v["mae"]), _n(v["mape"], 1)] for k, v in models.items()]))
+    if paper == "sata":
+        objs = sorted({o for d in results["per_object"].values() for o in d})
+        parts.append("\n## RMSE (N) per object (Table IV)\n")
+        parts.append(_table(["model", *objs], [[labels.get(k, k), *(_n(d.get(o), 2) for o in objs)]
+                                               for k, d in results["per_object"].items()]))
+        if results.get("stiffness"):
+            sobjs = sorted({o for d in results["stiffness"].values() for o in d["per_object"]})
+            parts.append("\n## Stiffness estimation RMSE (N/m) per object (Section IV-B)\n")
+            parts.append(_table(["model", "all", *sobjs], [[labels.get(k, k), _n(d["rmse"], 1), *(_n(d["per_object"].get(o), 1) for o in sobjs)]
+                                                           for k, d in results["stiffness"].items()]))
+        if results.get("repeat"):
+            parts.append("\n## Repeatability: re-assembled system (Table V)\n")
+            parts.append(_table(["model", "RMSE (N)", "MAE (N)", "MAPE (%)"],
+                                [[labels.get(k, k), _n(v["rmse"]), _n(v["mae"]), _n(v["mape"], 1)] for k, v in results["repeat"].items()]))
+        if results.get("daily"):
+            dobjs = sorted({o for d in results["daily"].values() for o in d})
+            parts.append("\n## Untrained daily objects, RMSE (N) (Section IV-E)\n")
+            parts.append(_table(["model", *dobjs], [[labels.get(k, k), *(_n(d.get(o)) for o in dobjs)] for k, d in results["daily"].items()]))
+        if results.get("t_study"):
+            parts.append("\n## Sequence length T (Section IV-C), SATA-LSTM\n")
+            parts.append(_table(["T", "RMSE (N)", "MAE (N)", "time per estimate (ms, this CPU)", "epochs"],
+                                [[t, _n(v["rmse"]), _n(v["mae"]), _n(1e3 * v["time_per_estimate_s"], 3), str(v["epochs"])]
+                                 for t, v in results["t_study"].items()]))
+    if paper == "bt":
+        sizes = sorted({o for d in results["per_size"].values() for o in d})
+        parts.append("\n## RMSE (N) per object size (Fig. 6(a))\n")
+        parts.append(_table(["model", *sizes], [[labels.get(k, k), *(_n(d.get(o), 2) for o in sizes)] for k, d in results["per_size"].items()]))
+        for key, title, fmt in (("per_angle_range", "RMSE (N) per flexion sheath bending range at t = T, degrees (Fig. 6(b))", "{:g}"),
+                                ("per_force_range", "RMSE (N) per true force range, N (Fig. 6(c))", "{:g}")):
+            bins = next((b for b in results[key].values() if b), [])
+            cols = [f"[{fmt.format(b['lo'] or 0)}, {'inf' if b['hi'] is None else fmt.format(b['hi'])})" for b in bins]
+            keep = [i for i in range(len(bins)) if any(results[key][k][i]["n"] for k in results[key] if results[key][k])]
+            parts.append(f"\n## {title}\n")
+            parts.append(_table(["model", *(cols[i] for i in keep)],
+                                [[labels.get(k, k), *(_n(b[i]["rmse"], 2) for i in keep)] for k, b in results[key].items() if b]))
+            parts.append("windows per bin: " + ", ".join(f"{cols[i]} {bins[i]['n']}" for i in keep) + "\n")
+        bc = {k: v for k, v in results["bending_change"].items() if v}
+        if bc:
+            k0 = next(iter(bc.values()))["k"]
+            parts.append(f"\n## {k0} windows with the smallest / largest cumulative bending change (Section IV-E)\n")
+            if results.get("bending_change_note"):
+                parts.append(results["bending_change_note"] + "\n\n")
+            parts.append(_table(["model", "RMSE smallest (N)", "RMSE largest (N)"],
+                                [[labels.get(k, k), _n(v["smallest"]), _n(v["largest"])] for k, v in bc.items()]))
+        if results.get("dynamic"):
+            parts.append("\n## Continuously changing bending (dynamic split, Section IV-E)\n")
+            parts.append(_table(["model", "RMSE (N)", "MAE (N)", "MAPE (%)"],
+                                [[labels.get(k, k), _n(v["rmse"]), _n(v["mae"]), _n(v["mape"], 1)] for k, v in results["dynamic"].items()]))
+        if results.get("repeat"):
+            parts.append("\n## Repeatability (Table II)\n")
+            parts.append(_table(["model", "MAE (N)", "STDV (N)", "RMSE (N)"],
+                                [[labels.get(k, k), _n(v["mae"]), _n(v.get("std")), _n(v["rmse"])] for k, v in results["repeat"].items()]))
+    if paper == "sgpn":
+        parts.append("## SGPN position estimation, test split (all 78 channels)\n")
+        parts.append(_table(["model", f"RMSE ({unit})", f"MAE ({unit})"], [[labels.get(k, k), _n(v["rmse"], 5), _n(v["mae"], 5)]
+                                                                             for k, v in models.items()]))
+        t2 = results.get("table2") or {}
+        if t2:
+            u = results.get("table2_unit") or ""
+            fingers = list(t2)
+            parts.append(f"\n## Fingertip position estimation (Table 2), {u}\n")
+            rows = [["Max error"] + [_n(t2[f]["max_error"], 2) for f in fingers],
+                    ["RMSE"] + [_n(t2[f]["rmse"], 2) for f in fingers],
+                    ["Euclidean distance"] + [_n(t2[f]["distance"], 2) for f in fingers],
+                    ["NRMSE (%)"] + [_n(t2[f]["nrmse"], 2) for f in fingers]]
+            parts.append(_table(["test error", *(f.capitalize() for f in fingers)], rows))
+    if results.get("orderings"):
+        parts.append("\n## Orderings of the paper\n")
+        parts.append(_table(["claim", "holds"], [[k, "-" if v is None else ("yes" if v else "NO")] for k, v in results["orderings"].items()]))
+    w = results.get("wall_time_s", {})
+    parts.append("\n## Wall time (s)\n")
+    parts.append(_table(["stage", "s"], [[k, _n(v, 1)] for k, v in w.items()]))
+    return "\n".join(parts)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Figures
+
+
+def figures(paper: str, results: dict, evals: dict, ds: Dataset, runs: dict, out: Path) -> list[Path]:
+    """Writes the paper's figures as PNG into ``out``; returns their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from jaxglove.train import predict
+
+    labels = PAPERS[paper]["labels"]
+    written = []
+
+    def save(fig, name):
+        path = out / name
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+
+    test_ids = ds.trial_indices("test")
+    if paper in ("sata", "bt"):
+        # estimation traces: one test trial per object for up to 4 objects (SATA Fig. 5, BT Fig. 5)
+        trace_models = [k for k in (("lstm", "lstm_stiffness", "sata_lstm") if paper == "sata" else ("lstm", "lstm_boa", "bt_lstm")) if k in runs]
+        if not trace_models:
+            trace_models = list(runs)[:3]
+        objs = []
+        for i in test_ids:
+            o = ds.trials[i].object
+            if o not in [ds.trials[j].object for j in objs]:
+                objs.append(int(i))
+        if len(objs) > 4:
+            objs = [objs[int(round(j))] for j in np.linspace(0, len(objs) - 1, 4)]
+        if objs and trace_models:
+            fig, axes = plt.subplots(len(objs), 1, figsize=(8, 2.2 * len(objs)), squeeze=False)
+            for ax, i in zip(axes[:, 0], objs):
+                sl = ds.trial_slice(i)
+                t = ds.time[sl]
+                ax.plot(t, ds.channel("force")[sl], "k", lw=2, label="ground truth")
+                for k in trace_models:
+                    p = predict(runs[k], ds, [i])
+                    ax.plot(ds.time[p.ends], p.y_pred[:, 0], lw=1, label=labels.get(k, k))
+                ax.set_title(f"{ds.trials[i].object} (trial {i})", fontsize=9)
+                ax.set_ylabel("force (N)")
+            axes[-1, 0].set_xlabel("time (s)")
+            axes[0, 0].legend(fontsize=7, ncol=4)
+            save(fig, "fig_traces.png")
+        # per-object RMSE bars
+        key = "per_object" if paper == "sata" else "per_size"
+        per = results.get(key, {})
+        if per:
+            objs_ = sorted({o for d in per.values() for o in d})
+            fig, ax = plt.subplots(figsize=(max(6, len(objs_) * 1.1), 3.2))
+            w = 0.8 / max(len(per), 1)
+            for j, (k, d) in enumerate(per.items()):
+                ax.bar(np.arange(len(objs_)) + j * w, [d.get(o) or 0 for o in objs_], w, label=labels.get(k, k))
+            ax.set_xticks(np.arange(len(objs_)) + 0.4 - w / 2, objs_)
+            ax.set_ylabel("RMSE (N)")
+            ax.legend(fontsize=7, ncol=3)
+            save(fig, f"fig_{key}_rmse.png")
+        # hysteresis: flexion tension vs fingertip force, from the data
+        if "flex_tension" in ds.input_names:
+            fig, ax = plt.subplots(figsize=(5, 4))
+            shown = {}
+            for i in ds.trial_indices("train"):
+                o = ds.trials[i].object
+                if o in shown or len(shown) >= 5:
+                    continue
+                shown[o] = i
+                sl = ds.trial_slice(i)
+                ax.plot(ds.channel("flex_tension")[sl], ds.channel("force")[sl], lw=1, label=o)
+            ax.set_xlabel("flexion tension (N)")
+            ax.set_ylabel("fingertip force (N)")
+            ax.set_title("tension-force hysteresis (simulated data)", fontsize=9)
+            ax.legend(fontsize=7)
+            save(fig, "fig_hysteresis.png")
+    if paper == "bt":
+        fig, axes = plt.subplots(1, 2, figsize=(10, 3.2))
+        for ax, key, xl in ((axes[0], "per_angle_range", "bending angle at t = T (deg, bin start)"),
+                            (axes[1], "per_force_range", "true force (N, bin start)")):
+            for k, bins in results[key].items():
+                if bins:
+                    xs = [b["lo"] or 0 for b in bins if b["n"]]
+                    ax.plot(xs, [b["rmse"] for b in bins if b["n"]], "o-", label=labels.get(k, k))
+            ax.set_xlabel(xl)
+            ax.set_ylabel("RMSE (N)")
+            ax.legend(fontsize=7)
+        save(fig, "fig_bt_ranges.png")
+    if paper == "sgpn" and "sgpn" in runs:
+        run = runs["sgpn"]
+        p = predict(run, ds, test_ids)
+        names = list(p.target_names)
+        fig, (ax, ax2) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        t = np.arange(len(p.ends)) / ds.rate_hz
+        for f in ("thumb", "index", "middle", "ring", "pinky"):
+            cols = [names.index(f"{f}_tip_{a}") for a in "xyz"] if f"{f}_tip_x" in names else None
+            if cols:
+                e = np.linalg.norm(p.y_pred[:, cols] - p.y_true[:, cols], axis=1) * 1000.0
+                ax.plot(t, e, lw=1, label=f)
+        ax.set_ylabel("fingertip error (mm)")
+        ax.legend(fontsize=7, ncol=5)
+        for n in ds.input_names:
+            ax2.plot(t, ds.channel(n)[p.ends] / 1000.0, lw=1, label=n)
+        ax2.set_ylabel("pressure (kPa)")
+        ax2.set_xlabel("time over the test split (s)")
+        save(fig, "fig_sgpn_error.png")
+    return written
