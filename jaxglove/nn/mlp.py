@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib
 
 from jaxtyping import Array, Float
 
@@ -13,8 +12,8 @@ from jaxglove.nn.core import Dense, Model, check_positive, mlp, mlp_spec, sample
 FINGERS = ("thumb", "index", "middle", "ring", "pinky")
 JOINTS = ("metacarpal", "proximal", "intermediate", "distal", "tip")
 
-#: The 78 hand-position channels (5 fingers x 5 joints x xyz + palm centre xyz), used when the
-#: ``sgpn`` data protocol does not define its own ``TARGETS``.
+#: The 78 hand-position channels (5 fingers x 5 joints x xyz + palm centre xyz), in the order of
+#: ``jaxglove.data.protocols.sgpn.TARGETS``.
 SGPN_TARGETS: tuple[str, ...] = tuple(
     f"{f}_{j}_{a}" for f in FINGERS for j in JOINTS for a in "xyz"
 ) + ("palm_x", "palm_y", "palm_z")
@@ -71,23 +70,14 @@ class SGPNConfig:
       window: 1 (the network maps one pressure sample to one hand pose).
       hidden_size: units per hidden layer (128).
       num_layers: hidden ReLU layers (6).
-      targets: the position channels; ``None``: the ``sgpn`` protocol's ``TARGETS`` when that module
-        exists, else `SGPN_TARGETS` (78 channels).
+      targets: the position channels (`SGPN_TARGETS`, 78).
     """
 
     num_features: int = 5
     window: int = 1
     hidden_size: int = 128
     num_layers: int = 6
-    targets: tuple[str, ...] | None = None
-
-
-def _sgpn_targets() -> tuple[str, ...]:
-    try:
-        mod = importlib.import_module("jaxglove.data.protocols.sgpn")
-        return tuple(mod.TARGETS)
-    except (ImportError, AttributeError):
-        return SGPN_TARGETS
+    targets: tuple[str, ...] = SGPN_TARGETS
 
 
 def build_sgpn(cfg: SGPNConfig) -> Model:
@@ -99,7 +89,7 @@ def build_sgpn(cfg: SGPNConfig) -> Model:
       "Use of Deep Learning for Position Estimation and Control of Soft Glove", section 3.2, Fig. 4.
     """
     check_positive(cfg, "num_features", "window", "hidden_size", "num_layers")
-    targets = _sgpn_targets() if cfg.targets is None else tuple(cfg.targets)
+    targets = tuple(cfg.targets)
     if not targets:
         raise ConfigError("model.targets: must name at least one target")
     sizes = (cfg.num_features * cfg.window, *([cfg.hidden_size] * cfg.num_layers), len(targets))
