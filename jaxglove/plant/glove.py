@@ -62,7 +62,7 @@ Q_REST = (0.25, 0.30, 0.15, 0.25, 0.30, 0.15)
 Q_LOW = (-0.35, -0.10, -0.15, -0.35, -0.10, -0.15)
 Q_HIGH = (1.45, 1.75, 1.25, 1.45, 1.75, 1.25)
 #: Relative passive stiffness / damping of MCP, PIP, DIP (the parameters give the MCP value).
-JOINT_SCALE = (1.0, 0.6, 0.35, 1.0, 0.6, 0.35)
+JOINT_SCALE = (1.0, 0.85, 1.1, 1.0, 0.85, 1.1)
 #: Direction from the thumb support toward the fingertips, along which the object span is measured.
 APPROACH = (1.0, 0.0, 0.0)
 
@@ -80,12 +80,14 @@ _TABLE: dict[str, tuple[str, tuple[float, float], str, float, float]] = {
                      "box and glove)", 0.6, 0.3),
     "tendon_stiffness": ("N/m", (300.0, 5.0e4),
                          "series stiffness of each tendon branch (wire + glove fabric + rings)",
-                         2500.0, 4000.0),
-    "flex_slack": ("m", (-0.01, 0.08), "flexion wire slack at zero drive position (glove fabric)",
+                         2500.0, 1500.0),
+    "flex_slack": ("m", (-0.01, 0.08),
+                   "flexion wire slack at zero drive position (negative: pretension k_t |slack|)",
                    0.030, 0.004),
-    "ext_slack": ("m", (-0.01, 0.08), "extension wire slack at zero drive position", 0.004, 0.004),
-    "pretension": ("N", (0.0, 10.0), "baseline tension of every wire branch (length adjusters)",
-                   0.3, 0.3),
+    "ext_slack": ("m", (-0.01, 0.08), "extension wire slack at zero drive position", 0.0, 0.0),
+    "proximal_compliance": ("1", (0.05, 0.95),
+                            "share of the series compliance between drive and sheath friction (the "
+                            "rest is glove side)", 0.5, 0.5),
     "transition_velocity": ("m/s", (1e-5, 1e-2), "v_s of the smooth sliding sign", 1e-3, 1e-3),
     "stick_length": ("m", (1e-5, 1e-2), "presliding wire travel over which friction reverses",
                      1e-3, 1e-3),
@@ -99,7 +101,7 @@ _TABLE: dict[str, tuple[str, tuple[float, float], str, float, float]] = {
     "motor_viscous": ("N s/m", (0.0, 500.0), "gearbox viscous friction in wire coordinates",
                       60.0, 60.0),
     "current_limit": ("A", (0.05, 2.0), "motor driver current limit (sets the stall tension)",
-                      0.45, 0.45),
+                      0.3, 0.3),
     "position_gain": ("A/m", (10.0, 5000.0), "position loop proportional gain", 400.0, 400.0),
     "velocity_gain": ("A s/m", (0.0, 100.0), "position loop derivative gain", 12.0, 12.0),
     # BT linear actuators
@@ -107,9 +109,9 @@ _TABLE: dict[str, tuple[str, tuple[float, float], str, float, float]] = {
     "actuator_force_limit": ("N", (5.0, 300.0), "linear actuator stall force", 100.0, 100.0),
     "actuator_gain": ("1/s", (1.0, 100.0), "linear actuator servo proportional band", 20.0, 20.0),
     # wearer's hand
-    "hand_stiffness": ("N m/rad", (0.005, 1.0), "passive MCP stiffness (PIP x0.6, DIP x0.35)",
-                       0.08, 0.08),
-    "hand_damping": ("N m s/rad", (1e-4, 0.1), "passive MCP damping (PIP x0.6, DIP x0.35)",
+    "hand_stiffness": ("N m/rad", (0.005, 1.0), "passive MCP stiffness (PIP x0.85, DIP x1.1)",
+                       0.25, 0.25),
+    "hand_damping": ("N m s/rad", (1e-4, 0.1), "passive MCP damping (PIP x0.85, DIP x1.1)",
                      0.01, 0.01),
     "hand_endrange_torque": ("N m", (1e-4, 0.2),
                              "amplitude of the exponential end-range torque at the limits",
@@ -120,8 +122,6 @@ _TABLE: dict[str, tuple[str, tuple[float, float], str, float, float]] = {
     "object_stiffness": ("N/m", (50.0, 5.0e4), "Kelvin-Voigt stiffness k of the object", 1433.0,
                          1.5e4),
     "object_damping": ("N s/m", (0.0, 100.0), "Kelvin-Voigt damping c of the object", 5.0, 20.0),
-    "object_radius": ("m", (0.005, 0.06), "radius of the cylinder (BT: dynamometer saddle)", 0.025,
-                      0.02),
     "object_span": ("m", (0.02, 0.12),
                     "thumb-support-to-far-surface distance (SATA: diameter; BT: dynamometer size)",
                     0.05, 0.078),
@@ -165,7 +165,7 @@ class GloveParams:
   tendon_stiffness: jax.Array
   flex_slack: jax.Array
   ext_slack: jax.Array
-  pretension: jax.Array
+  proximal_compliance: jax.Array
   transition_velocity: jax.Array
   stick_length: jax.Array
   motor_torque_constant: jax.Array
@@ -186,7 +186,6 @@ class GloveParams:
   hand_endrange_width: jax.Array
   object_stiffness: jax.Array
   object_damping: jax.Array
-  object_radius: jax.Array
   object_span: jax.Array
   flex_tension_gain: jax.Array
   flex_tension_offset: jax.Array
@@ -273,13 +272,16 @@ class GloveState:
     data: ``mjx.Data`` of the hand (qpos, qvel [6] rad, rad/s; kinematics of the last forward pass).
     drive_pos: [2] drive positions (flexion, extension), m of wire pulled in.
     drive_vel: [2] drive velocities, m/s.
-    direction: [2] friction direction state s of the flexion and extension sheaths, in [-1, 1].
+    node: [4] wire position in the sheath y of the branches (flex_index, flex_middle, ext_index,
+      ext_middle), m pulled in (see ``tsm.sheath_transmission``).
+    direction: [4] friction direction state of the branches, in [-1, 1].
     penetration: [2] fingertip penetrations (index, middle) at the previous substep, m.
   """
 
   data: Any
   drive_pos: jax.Array
   drive_vel: jax.Array
+  node: jax.Array
   direction: jax.Array
   penetration: jax.Array
 
@@ -339,11 +341,6 @@ def _mjx_model(model: GloveModel, params: GloveParams):
   return model.mjx_model.replace(dof_damping=damping.astype(model.mjx_model.dof_damping.dtype))
 
 
-def object_center(model: GloveModel, params: GloveParams) -> jax.Array:
-  """Axis point of the object cylinder [3] (m): far surface at ``object_span`` from the thumb."""
-  return model.thumb_tip + model.approach * (params.object_span - params.object_radius)
-
-
 def init_state(model: GloveModel, params: GloveParams) -> GloveState:
   """Rest state: relaxed hand, drives at zero, friction direction neutral. Pure, jit/vmap-able."""
   m = _mjx_model(model, params)
@@ -351,9 +348,9 @@ def init_state(model: GloveModel, params: GloveParams) -> GloveState:
   d = d.replace(qpos=model.q_rest.astype(d.qpos.dtype))
   d = mjx.forward(m, d)
   tips = d.site_xpos[jnp.array(model.tip_sites)]
-  delta, _ = objects.cylinder_penetration(tips, object_center(model, params), params.object_radius)
-  z2 = jnp.zeros(2, jnp.float32)
-  return GloveState(data=d, drive_pos=z2, drive_vel=z2, direction=z2, penetration=delta)
+  delta = objects.pinch_penetration(tips, model.thumb_tip, model.approach, params.object_span)
+  z2, z4 = jnp.zeros(2, jnp.float32), jnp.zeros(4, jnp.float32)
+  return GloveState(data=d, drive_pos=z2, drive_vel=z2, node=z4, direction=z4, penetration=delta)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -391,13 +388,19 @@ def _substep(model: GloveModel, params: GloveParams, m, carry, command, theta):
   state, _ = carry
   d = state.data
   dt = model.dt
-  with jax.named_scope("tendon_elasticity"):
-    pulled = model.tendon_rest - d.ten_length  # [4] glove-side wire taken up by the fingers
+  two = lambda v: jnp.stack([v[0], v[0], v[1], v[1]])  # [2] flex/ext -> [4] branches
+  with jax.named_scope("tendon_sheath"):
+    # glove-side wire taken up by the fingers (m), minus the slack of the glove fabric
     slack = jnp.stack([params.flex_slack, params.flex_slack, params.ext_slack, params.ext_slack])
-    drive_of = jnp.stack([state.drive_pos[0], state.drive_pos[0], state.drive_pos[1], state.drive_pos[1]])
-    tension_p = tsm.tendon_tension(drive_of - pulled - slack, params.tendon_stiffness,
-                                   pretension=params.pretension)  # [4] drive side, N
-    load = jnp.stack([tension_p[0] + tension_p[1], tension_p[2] + tension_p[3]])
+    glove_pos = model.tendon_rest - d.ten_length + slack
+    inv = 1.0 / params.tendon_stiffness
+    node, direction, tension_p, tension_d = tsm.sheath_transmission(
+        two(state.drive_pos), glove_pos, state.node, state.direction, dt,
+        proximal_stiffness=1.0 / (params.proximal_compliance * inv),
+        distal_stiffness=1.0 / ((1.0 - params.proximal_compliance) * inv),
+        mu=params.mu, wrap_angle=two(theta + params.theta_offset),
+        stick_length=params.stick_length, transition_velocity=params.transition_velocity)
+    load = jnp.stack([tension_p[0] + tension_p[1], tension_p[2] + tension_p[3]])  # load cells
   with jax.named_scope("drive"):
     if model.variant == "sata":
       pos, vel, current = drives.dc_motor_step(
@@ -412,20 +415,12 @@ def _substep(model: GloveModel, params: GloveParams, m, carry, command, theta):
           state.drive_pos, command, load, dt, max_speed=params.actuator_speed,
           force_limit=params.actuator_force_limit, servo_gain=params.actuator_gain)
       current = jnp.zeros(2, jnp.float32)
-  with jax.named_scope("sheath"):
-    direction = tsm.sliding_direction_step(
-        state.direction, vel, dt, stick_length=params.stick_length,
-        transition_velocity=params.transition_velocity)
-    wrap = theta + params.theta_offset  # [2] rad
-    ratio = tsm.capstan_ratio(params.mu, wrap, direction)  # [2]
-    tension_d = tension_p * jnp.stack([ratio[0], ratio[0], ratio[1], ratio[1]])
   with jax.named_scope("object_contact"):
     tips = d.site_xpos[jnp.array(model.tip_sites)]  # [2, 3]
-    delta, normal = objects.cylinder_penetration(tips, object_center(model, params),
-                                                 params.object_radius)
+    delta = objects.pinch_penetration(tips, model.thumb_tip, model.approach, params.object_span)
     force = objects.kelvin_voigt_force(delta, (delta - state.penetration) / dt,
                                        params.object_stiffness, params.object_damping)  # [2]
-    f = force[:, None] * normal
+    f = force[:, None] * model.approach
     bodies = jnp.array(model.tip_bodies)
     torque = jnp.cross(tips - d.xipos[bodies], f)
     xfrc = jnp.zeros((model.nbody, 6), d.xfrc_applied.dtype).at[bodies].set(
@@ -435,9 +430,10 @@ def _substep(model: GloveModel, params: GloveParams, m, carry, command, theta):
   with jax.named_scope("mjx_step"):
     d = d.replace(ctrl=-tension_d, qfrc_applied=tau, xfrc_applied=xfrc)
     d = mjx.step(m, d)
-  new = GloveState(data=d, drive_pos=pos, drive_vel=vel, direction=direction, penetration=delta)
+  new = GloveState(data=d, drive_pos=pos, drive_vel=vel, node=node, direction=direction,
+                   penetration=delta)
   aux = dict(tension_p=tension_p, tension_d=tension_d, current=current, force=force, delta=delta,
-             wrap=wrap, pos=pos, vel=vel, direction=direction)
+             wrap=theta + params.theta_offset, pos=pos, vel=vel, direction=direction[::2])
   return new, aux
 
 

@@ -2,13 +2,15 @@
 
 The object is not a MuJoCo body: MuJoCo contacts are disabled in the glove MJCF so that MJX has no
 constraint rows (no solver while_loop: reverse-mode gradients and cheap batched steps). Instead the
-fingertip penetration into a cylinder (its axis along the finger flexion axes, y) is computed here
-and the Kelvin-Voigt force is applied to the distal phalanx through ``xfrc_applied``.
+fingertip penetration is computed here and the Kelvin-Voigt force is applied to the distal phalanges
+through ``xfrc_applied`` (at the pad, so with the moment ``(p - com) x F``).
 
-Objects (``jaxglove.plant.glove``): a cylinder of radius ``object_radius`` whose far surface lies
-``object_span`` from the thumb support along the thumb-to-fingertip direction. SATA: the 5 cm
-silicone cylinders (span 50 mm = diameter, resting on the thumb guard); BT: the saddle of the hand
-dynamometer (span 68-88 mm between thumb and index finger).
+Geometry (``jaxglove.plant.glove``): the object is held against the thumb support and its far
+surface lies ``object_span`` away along the pinch axis (thumb toward fingertips). SATA: the 5 cm
+silicone cylinders (span 50 mm, the diameter); BT: the hand dynamometer (span 68-88 mm between thumb
+and index finger). The contact is frictionless, so the object surface at the fingertip is its tangent
+plane with the normal along the pinch axis: on a curved frictionless surface the fingertip would slide
+around the object, which the real pad (FSR with PLA disks, glove fabric) does not do.
 """
 
 from __future__ import annotations
@@ -20,12 +22,21 @@ import jax.numpy as jnp
 #: 0.4 mm deformation at 8 N, stable with the 0.5 ms substep of the plant.
 RIGID_STIFFNESS = 2.0e4
 
-#: SATA Table I (N/m) and the daily objects of SATA Sec. IV.E.
+#: Damping of the rigid stand-in (N s/m): about critical for the fingertip's ~60 g effective mass.
+RIGID_DAMPING = 30.0
+#: Damping of the silicone objects (N s/m): creep time constant c/k of 3-9 ms.
+SILICONE_DAMPING = 5.0
+
+#: SATA Table I and the daily objects of SATA Sec. IV.E: name -> (stiffness N/m, damping N s/m).
 SATA_OBJECTS = {
-    "O1": 567.0, "O2": 683.0, "O3": 950.0, "O4": 1433.0, "O5": 1733.0, "O6": 1967.0,
-    "O7": RIGID_STIFFNESS, "letter_cup": 1215.0, "tennis_ball": 4130.0,
+    "O1": (567.0, SILICONE_DAMPING), "O2": (683.0, SILICONE_DAMPING),
+    "O3": (950.0, SILICONE_DAMPING), "O4": (1433.0, SILICONE_DAMPING),
+    "O5": (1733.0, SILICONE_DAMPING), "O6": (1967.0, SILICONE_DAMPING),
+    "O7": (RIGID_STIFFNESS, RIGID_DAMPING),
+    "letter_cup": (1215.0, SILICONE_DAMPING), "tennis_ball": (4130.0, SILICONE_DAMPING),
 }
-#: BT dynamometer spans between thumb and index finger (m), objects 1-5.
+#: BT dynamometer spans between thumb and index finger (m), objects 1-5 (its stiffness is the
+#: ``bt`` default ``object_stiffness``, 15 kN/m: load cell, 3D-printed saddles and acrylic spacers).
 BT_SPANS = {"1": 0.068, "2": 0.073, "3": 0.078, "4": 0.083, "5": 0.088}
 
 
@@ -66,23 +77,25 @@ def kelvin_voigt_force(
   return 1e-3 * jax.nn.softplus(raw / 1e-3)
 
 
-def cylinder_penetration(
-    point: jax.Array, center: jax.Array, radius: jax.Array
-) -> tuple[jax.Array, jax.Array]:
-  """Penetration of a point into a cylinder whose axis is along y.
+def pinch_penetration(point: jax.Array, origin: jax.Array, axis: jax.Array, span: jax.Array) -> jax.Array:
+  r"""Penetration of a fingertip into an object held against the thumb support.
+
+  .. math:: \delta = s - \hat u \cdot (p - p_{thumb})
+
+  The object fills the space between the thumb support and its far surface at distance ``s`` (the
+  span: the cylinder's diameter, or the dynamometer's size) along the pinch axis ``u``; its surface
+  at the fingertip is modelled by the tangent plane, so the contact normal is ``u``.
 
   Args:
-    point: Point (fingertip pad) [..., 3] (m), world frame.
-    center: A point on the cylinder axis [..., 3] (m), broadcastable (only x and z are used).
-    radius: Cylinder radius (m), broadcastable to point[..., 0].
+    point: Fingertip pad position [..., 3] (m).
+    origin: Thumb support contact point [3] (m).
+    axis: Unit pinch axis u [3], from the thumb toward the fingertips.
+    span: s (m), broadcastable to point[..., 0].
 
   Returns:
-    ``(delta, normal)``: penetration ``radius - distance`` [...] (m, positive inside) and the outward
-    unit normal [..., 3] at the point (the direction of the force on the finger).
+    delta [...] (m), positive in contact; the force on the finger acts along +u.
   """
-  rel = (point - center) * jnp.array([1.0, 0.0, 1.0], point.dtype)
-  dist = jnp.sqrt(jnp.sum(rel * rel, axis=-1) + 1e-12)
-  return radius - dist, rel / dist[..., None]
+  return span - jnp.sum((point - origin) * axis, axis=-1)
 
 
 def creep(

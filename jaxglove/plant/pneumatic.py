@@ -305,8 +305,10 @@ def _static() -> _Static:
     if np.any(site_index < 0):
         raise JaxgloveError(f"{ASSET}: missing Leap Motion sites")
     substeps = int(round(1.0 / (RATE_HZ * mj.opt.timestep)))
-    model = mjx.put_model(mj)
-    return _Static(model, mjx.make_data(model), site_index, substeps)
+    with jax.ensure_compile_time_eval():  # concrete arrays even when first called under jit
+        model = mjx.put_model(mj)
+        data0 = mjx.make_data(model)
+    return _Static(model, data0, site_index, substeps)
 
 
 def _per_joint(params: PneumaticParams) -> dict[str, jax.Array]:

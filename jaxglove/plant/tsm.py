@@ -157,3 +157,78 @@ def tendon_tension(
     Palli & Melchiorri, ICRA 2006 (elastic tendon in a sheath); Do et al., MSSP 2014.
   """
   return pretension + stiffness * softplus_width(stretch, smoothing)
+
+
+def sheath_transmission(
+    drive_position: jax.Array,
+    glove_position: jax.Array,
+    node_prev: jax.Array,
+    direction_prev: jax.Array,
+    dt: float | jax.Array,
+    *,
+    proximal_stiffness: jax.Array,
+    distal_stiffness: jax.Array,
+    mu: jax.Array,
+    wrap_angle: jax.Array,
+    stick_length: jax.Array | float = STICK_LENGTH,
+    transition_velocity: jax.Array | float = TRANSITION_VELOCITY,
+    iterations: int = 4,
+    smoothing: float = 2e-4,
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+  r"""Elastic tendon through a frictional sheath: solve the wire position in the sheath for one step.
+
+  Lumped model: drive --k_1-- [sheath, wire position y] --k_2-- glove, with
+
+  .. math::
+     T_p = k_1 (x - y)_+, \qquad T_d = k_2 (y - s)_+, \qquad
+     T_d = T_p \exp(-\mu \theta s_f), \qquad
+     s_f = \mathrm{dahl}(s_f^{-}, \dot y), \; \dot y = (y - y^-) / \Delta t
+
+  ``x`` is the wire pulled in at the drive, ``s`` the wire taken up by the glove (finger
+  kinematics minus slack), ``(.)_+`` a softplus (a wire cannot push) and ``s_f`` the friction
+  direction state of :func:`sliding_direction_step` driven by the sliding velocity of the wire in the
+  sheath. The residual ``T_d - T_p exp(-mu theta s_f)`` is solved for ``y`` by a few Newton
+  iterations (implicit in y and s_f, so stable at any dt). While pulling, ``T_p = T_d e^{mu theta}``:
+  the load cell reads more than reaches the glove, and the proximal spring stretches more, so less of
+  the stroke reaches the finger. On reversal the wire sticks (``y`` nearly constant while ``s_f``
+  crosses 0) and the drive-side tension falls by ``e^{2 mu theta}`` before the wire slides back: the
+  hysteresis loops of the papers' Figs. 2. The distal tension stays continuous.
+
+  Args:
+    drive_position: x (m), any shape [...].
+    glove_position: s (m), [...].
+    node_prev: y at the previous step (m), [...].
+    direction_prev: s_f at the previous step, [...].
+    dt: Step (s).
+    proximal_stiffness: k_1 (N/m), drive-side share of the series stiffness.
+    distal_stiffness: k_2 (N/m), glove-side share.
+    mu: Friction coefficient.
+    wrap_angle: theta (rad).
+    stick_length: Presliding travel (m).
+    transition_velocity: v_s (m/s).
+    iterations: Newton iterations (static).
+    smoothing: Softplus width of the slack kink (m), static.
+
+  Returns:
+    ``(y, s_f, T_p, T_d)`` (m, 1, N, N), each [...].
+
+  References:
+    Kaneko et al., ICRA 1991; Palli & Melchiorri, ICRA 2006; Do, Tjahjowidodo, Lau, Phee, MSSP 2014
+    and Mechatronics 2015 (elastic tendon in a sheath with Coulomb friction and presliding).
+  """
+
+  def parts(y):
+    direction = sliding_direction_step(direction_prev, (y - node_prev) / dt, dt,
+                                       stick_length=stick_length,
+                                       transition_velocity=transition_velocity)
+    t_p = proximal_stiffness * softplus_width(drive_position - y, smoothing)
+    t_d = distal_stiffness * softplus_width(y - glove_position, smoothing)
+    return t_d - t_p * capstan_ratio(mu, wrap_angle, direction), (direction, t_p, t_d)
+
+  reg = 1e-3 * (proximal_stiffness + distal_stiffness)
+  y = node_prev
+  for _ in range(iterations):  # static, unrolled
+    r, dr = jax.jvp(lambda yy: parts(yy)[0], (y,), (jnp.ones_like(y),))
+    y = y - r / (dr + reg)
+  _, (direction, t_p, t_d) = parts(y)
+  return y, direction, t_p, t_d

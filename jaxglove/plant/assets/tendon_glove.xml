@@ -35,7 +35,7 @@
       <geom name="thumb_support" type="capsule" fromto="-0.06 0.03 -0.02 -0.036 0.0 -0.055" size="0.011"
             rgba="0.5 0.5 0.7 1"/>
       <!-- the object span (thumb to fingertip contact) is measured from this site along +x -->
-      <site name="thumb_tip" pos="-0.025 0.0 -0.055"/>
+      <site name="thumb_tip" pos="-0.03 0.0 -0.057"/>
       <!-- sheath exits (tendon origins) at the wrist: palmar for flexion, dorsal for extension -->
       <site name="flex_sheath_index" pos="-0.09 0.01 -0.012"/>
       <site name="flex_sheath_middle" pos="-0.09 -0.01 -0.012"/>
