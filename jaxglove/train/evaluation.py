@@ -199,8 +199,8 @@ def evaluate(
             out[f"per_object_{n}"] = M.group_metrics(objects, p.y_true[:, j], p.y_pred[:, j], mape_min)
         if BENDING_CHANNEL in dataset.input_names:
             bend = dataset.channel(BENDING_CHANNEL)
-            unit = dataset.units.get(BENDING_CHANNEL, "rad")
-            to_deg = 180.0 / math.pi if unit == "rad" else 1.0
+            unit = dataset.units.get(BENDING_CHANNEL) or "rad"  # datasets are SI: radians unless marked
+            to_deg = 1.0 if unit in ("deg", "degree", "degrees") else 180.0 / math.pi
             out["per_angle_range"] = M.angle_ranges(bend[p.ends] * to_deg, err0)
             w = _window(model)
             if w > 1:

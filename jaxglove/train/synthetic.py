@@ -22,6 +22,7 @@ def synthetic_dataset(
     protocol: str = "sata",
     with_stiffness: bool = True,
     extra_splits: tuple[str, ...] = (),
+    input_names: tuple[str, ...] | None = None,
 ) -> Dataset:
     """A dataset whose ``force`` is ``2 tanh(x0[t-3]) + 0.5 x1[t-5]^2 + 0.3 k`` (k: object constant).
 
@@ -36,10 +37,12 @@ def synthetic_dataset(
       protocol: the ``protocol`` field.
       with_stiffness: add a ``stiffness`` target (the object's constant, N/m scale).
       extra_splits: more splits (``daily``, ``repeat`` ...) with ``test_per_object`` trials each.
+      input_names: channel names (default ``x0..x{F-1}``), e.g. a protocol's ``INPUTS``.
     """
     rng = np.random.default_rng(seed)
     xs, ys, trials = [], [], []
-    names = tuple(f"x{i}" for i in range(num_features))
+    names = tuple(input_names) if input_names else tuple(f"x{i}" for i in range(num_features))
+    num_features = len(names)
     for o in range(n_objects):
         k = 1.0 + o
         for split, n in (("train", trials_per_object), ("test", test_per_object), *((s, test_per_object) for s in extra_splits)):

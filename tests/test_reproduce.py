@@ -1,0 +1,66 @@
+"""A tiny end-to-end ``reproduce``: the real pipeline on a tiny synthetic SATA-like dataset."""
+
+import json
+
+import pytest
+
+from jaxglove.data import save
+from jaxglove.train.reproduce import reproduce, tables_markdown
+from jaxglove.train.synthetic import synthetic_dataset
+
+SATA_INPUTS = ("ext_tension_middle", "ext_tension_index", "flex_tension", "encoder", "current", "d_encoder", "d_current")
+
+
+@pytest.fixture(scope="module")
+def tiny_sata(tmp_path_factory):
+    root = tmp_path_factory.mktemp("repro")
+    ds = synthetic_dataset(n_objects=3, trials_per_object=6, test_per_object=2, length=60, input_names=SATA_INPUTS,
+                           extra_splits=("daily", "repeat"))
+    data = save(ds, root / "data")
+    cfg = root / "configs"
+    cfg.mkdir()
+    # the same tiny LSTM as tests/train (one compilation per session), and a fitted LR
+    (cfg / "lstm.toml").write_text('protocol = "sata"\nepochs = 3\nbatch_size = 16\nseed = 0\n\n[model]\nname = "lstm"\n'
+                                   "hidden_size = 8\nwindow = 8\nnum_features = 7\n")
+    (cfg / "lr.toml").write_text('protocol = "sata"\nepochs = 1\nseed = 0\n\n[model]\nname = "lr"\nwindow = 8\nnum_features = 7\n')
+    return root, data, cfg
+
+
+def test_tiny_reproduce_writes_results_tables_figures_and_runs(tiny_sata):
+    root, data, cfg = tiny_sata
+    out = root / "out"
+    seen = []
+    res = reproduce("sata", out, data=data, models=["lr", "lstm"], config_dir=cfg, t_study=False,
+                    progress_fn=lambda stage, info: seen.append(stage))
+    saved = json.loads((out / "results.json").read_text())
+    assert saved["models"].keys() == {"lr", "lstm"}
+    for m in saved["models"].values():
+        assert {"rmse", "mae", "mape"} <= set(m) and m["rmse"] > 0
+    assert set(saved["per_object"]["lstm"]) == {"O1", "O2", "O3"}
+    assert saved["repeat"]["lstm"]["rmse"] is not None and set(saved["daily"]["lr"]) == {"O1", "O2", "O3"}
+    assert saved["orderings"]["lstm < lr"] in (True, False)
+    assert saved["wall_time_s"]["total_s"] > 0
+    tables = (out / "tables.md").read_text()
+    assert "Table III" in tables and "Table IV" in tables and "Table V" in tables
+    assert tables == tables_markdown(res)
+    for fig in ("fig_traces.png", "fig_per_object_rmse.png", "fig_hysteresis.png"):
+        assert (out / fig).stat().st_size > 1000, fig
+    assert "figures_error" not in saved
+    assert (out / "runs" / "lstm" / "run.json").exists() and (out / "runs" / "lr" / "run.json").exists()
+    assert "model" in seen and "epoch" in seen
+
+    # the run directories work with `jaxglove evaluate`
+    from jaxglove.cli import main
+
+    assert main(["evaluate", str(out / "runs" / "lstm"), "--data", str(data), "--split", "repeat", "--json"]) == 0
+
+    # a second call reuses the finished runs
+    again = reproduce("sata", out, data=data, models=["lstm"], config_dir=cfg, t_study=False)
+    assert again["models"]["lstm"]["rmse"] == pytest.approx(res["models"]["lstm"]["rmse"])
+    assert again["wall_time_s"]["train_lstm_s"] < res["wall_time_s"]["train_lstm_s"]
+
+
+def test_reproduce_rejects_unknown_models(tiny_sata):
+    root, data, cfg = tiny_sata
+    with pytest.raises(Exception, match="unknown model 'bt_lstm' for sata"):
+        reproduce("sata", root / "bad", data=data, models=["bt_lstm"], config_dir=cfg)
