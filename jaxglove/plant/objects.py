@@ -46,7 +46,7 @@ def kelvin_voigt_force(
     stiffness: jax.Array,
     damping: jax.Array,
     *,
-    smoothing: float = 1e-4,
+    smoothing: float = 5e-6,
 ) -> jax.Array:
   r"""Normal contact force of a Kelvin-Voigt (spring-dashpot in parallel) object.
 
