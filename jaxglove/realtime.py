@@ -1,0 +1,468 @@
+"""Real-time streaming estimation: one sensor sample in, one force estimate out.
+
+`Estimator` wraps a trained run (``jaxglove train``) for a control loop: it keeps the last ``T``
+samples of the run's input channels as a normalised ``[T, F]`` window on the device, shifts in each
+new sample, and evaluates the model with one ahead-of-time compiled call
+(``jax.jit(step).lower(...).compile()``). The pure pieces are `window_init`, `window_push` and
+`make_step`; the closed-loop controller (`jaxglove.control`) uses them inside its ``lax.scan``.
+
+Warm-up (fewer than ``T`` samples so far): the window is padded by repeating the *first* sample
+(the buffer is filled with it when it arrives), so the first estimate is the model's output on a
+constant window and an estimate is returned from the very first sample on. From the ``T``-th sample
+on the window holds exactly the last ``T`` samples and `Estimator.update` equals
+`jaxglove.train.predict` on the same window (to float32 round-off, see ``tests/test_realtime.py``).
+
+Deployment: `export` writes the step, with the parameters and the normalisation baked in, as a
+serialized `jax.export` artifact; `load_exported` runs it without importing the model or training
+code (only jax, numpy and this module). File format (a zip archive, stored uncompressed):
+
+* ``meta.json``: ``format`` (``"jaxglove-export"``), ``format_version`` (1), ``jaxglove_version``,
+  ``jax_version``, ``model``, ``inputs`` (channel names in sample order), ``units``, ``targets``,
+  ``window`` ``T``, ``normalizer`` (``x_mean``, ``x_std``, ``y_mean``, ``y_std``; informational: the
+  artifact applies them itself), ``platforms``, ``rate_hz``, ``padding`` (``"repeat_first"``);
+* ``step.jaxexport``: ``jax.export.Exported.serialize()`` of
+  ``step(window [T, F] f32, count [] i32, sample [F] f32) -> (window, count, y [Y] f32)``, with
+  ``sample`` in physical units and ``y`` the estimates of ``targets`` in physical units.
+
+Latency (`measure_latency`, ``jaxglove latency``): wall time per `Estimator.update`, host sample in,
+Python float out, on one CPU core. Pinning must happen before jax is imported: `pin_single_core` sets
+the process affinity to one core (``os.sched_setaffinity``) and
+``XLA_FLAGS=--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1`` (single-threaded
+Eigen and XLA intra-op pools); the CLI runs the measurement in a fresh process when jax is already
+loaded.
+
+References:
+  SATA-LSTM paper, section IV.C (computation time per estimate at T = 20, 40, 60 on a Titan RTX:
+  9.8, 11.9, 15.9 ms); BT-LSTM paper, section IV.G (estimation at 125 Hz on a laptop).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import time
+import zipfile
+from pathlib import Path
+from typing import Any, Callable, NamedTuple, Sequence
+
+import numpy as np
+
+from jaxglove import __version__
+from jaxglove.errors import JaxgloveError
+
+EXPORT_FORMAT = "jaxglove-export"
+EXPORT_FORMAT_VERSION = 1
+SINGLE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+#: The SATA paper's reported time per estimate at T = 40 on a Titan RTX GPU (s), section IV.C.
+PAPER_SATA_T40_S = 0.0119
+
+
+def pin_single_core(core: int | None = None) -> int:
+    """Pins this process to one CPU core and makes XLA single-threaded. Call before importing jax.
+
+    Sets ``os.sched_setaffinity(0, {core})`` (default: the last core this process may use) and
+    appends `SINGLE_THREAD_XLA_FLAGS` to ``XLA_FLAGS``. Impure (process state, environment).
+
+    Args:
+      core: the CPU index to pin to.
+
+    Returns:
+      The core pinned to.
+
+    Raises:
+      JaxgloveError: jax is already imported (the flags would have no effect), or a core this
+        process may not use.
+    """
+    import sys
+
+    if "jax" in sys.modules:
+        raise JaxgloveError("pin_single_core must run before jax is imported")
+    allowed = sorted(os.sched_getaffinity(0))
+    core = allowed[-1] if core is None else int(core)
+    if core not in allowed:
+        raise JaxgloveError(f"core {core} is not available to this process (allowed: {allowed})")
+    os.sched_setaffinity(0, {core})
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_multi_thread_eigen" not in flags:
+        os.environ["XLA_FLAGS"] = (flags + " " + SINGLE_THREAD_XLA_FLAGS).strip()
+    return core
+
+
+# ----------------------------------------------------------------------------------------------------
+# Pure pieces: the window buffer and the estimator step
+
+
+def window_init(window: int, num_features: int):
+    """An empty window: ``(buffer [T, F] f32 zeros, count [] i32 0)``."""
+    import jax.numpy as jnp
+
+    return jnp.zeros((window, num_features), jnp.float32), jnp.zeros((), jnp.int32)
+
+
+def window_push(buffer, count, xn):
+    """Shifts one normalised sample into the window (oldest row out, newest last).
+
+    The first sample (``count == 0``) fills the whole window, so that a window of fewer than ``T``
+    real samples is padded by repeating the first one.
+
+    Args:
+      buffer: ``[T, F]`` normalised window, oldest first.
+      count: ``[]`` int32 samples pushed so far (saturates at ``2**30``).
+      xn: ``[F]`` the new normalised sample.
+
+    Returns:
+      ``(buffer, count)`` after the push.
+    """
+    import jax.numpy as jnp
+
+    shifted = jnp.concatenate([buffer[1:], xn[None, :].astype(buffer.dtype)], axis=0)
+    first = jnp.broadcast_to(xn.astype(buffer.dtype), buffer.shape)
+    buffer = jnp.where(count == 0, first, shifted)
+    return buffer, jnp.minimum(count + 1, 2**30)
+
+
+def make_step(predict: Callable, normalizer) -> Callable:
+    """The pure estimator step of a model and its training normalisation.
+
+    Args:
+      predict: ``predict(params, x [T, F]) -> y [Y]`` on a normalised window (`jaxglove.nn.Model`).
+      normalizer: the run's `jaxglove.data.windows.Normalizer`.
+
+    Returns:
+      ``step(params, buffer [T, F], count [], sample [F]) -> (buffer, count, y [Y])``; ``sample``
+      in physical units (the run's channel order), ``y`` in physical target units.
+    """
+    import jax.numpy as jnp
+
+    x_mean = jnp.asarray(normalizer.x_mean, jnp.float32)
+    x_std = jnp.asarray(normalizer.x_std, jnp.float32)
+    y_mean = jnp.asarray(normalizer.y_mean, jnp.float32)
+    y_std = jnp.asarray(normalizer.y_std, jnp.float32)
+
+    def step(params, buffer, count, sample):
+        xn = (jnp.asarray(sample, jnp.float32) - x_mean) / x_std
+        buffer, count = window_push(buffer, count, xn)
+        y = predict(params, buffer) * y_std + y_mean
+        return buffer, count, y
+
+    return step
+
+
+# ----------------------------------------------------------------------------------------------------
+# Host wrappers (impure: device buffers, compiled executables)
+
+
+class _Streaming:
+    """Shared host side of `Estimator` and `ExportedEstimator`: the window state and `update`."""
+
+    inputs: tuple[str, ...]
+    targets: tuple[str, ...]
+    window: int
+    _call: Callable
+
+    def _init_state(self) -> None:
+        import jax
+
+        buf, cnt = window_init(self.window, len(self.inputs))
+        self._buffer, self._count = jax.device_put(buf), jax.device_put(cnt)
+        self.last = None
+
+    def reset(self) -> None:
+        """Forgets every sample (the next one fills the window again)."""
+        self._init_state()
+
+    @property
+    def count(self) -> int:
+        """Samples received since the last reset."""
+        return int(self._count)
+
+    def update_all(self, sample: Sequence[float] | np.ndarray) -> np.ndarray:
+        """Pushes one sample and returns the estimates of every target ``[Y]`` (physical units)."""
+        x = np.asarray(sample, np.float32)
+        if x.shape != (len(self.inputs),):
+            raise JaxgloveError(
+                f"a sample must have {len(self.inputs)} values ({', '.join(self.inputs)}), got shape {x.shape}"
+            )
+        self._buffer, self._count, y = self._call(self._buffer, self._count, x)
+        self.last = np.asarray(y)
+        return self.last
+
+    def update(self, sample: Sequence[float] | np.ndarray) -> float:
+        """Pushes one sample (the run's input channels, physical units, in `inputs` order) and returns
+        the estimate of the first target (the fingertip force, N). Before ``T`` samples the window
+        is padded with the first sample (see the module docstring)."""
+        return float(self.update_all(sample)[0])
+
+    def run(self, samples: np.ndarray) -> np.ndarray:
+        """`update_all` over the rows of ``samples [S, F]``; returns ``[S, Y]``."""
+        return np.stack([self.update_all(s) for s in np.asarray(samples, np.float32)])
+
+
+class Estimator(_Streaming):
+    """Streaming estimator of a trained run, ahead-of-time compiled for one sample at a time.
+
+    Args:
+      run_dir: a run directory of ``jaxglove train`` (or an already loaded `jaxglove.train.Run`).
+      which: ``"best"`` or ``"latest"`` checkpoint.
+      unroll: if given, the model's ``unroll`` (``lax.scan`` unroll factor of its recurrences) for
+        this estimator; more unrolling is faster on CPU, numerically equal to round-off.
+      window: if given, a window length ``T`` other than the run's (recurrent models accept any
+        ``T``; for latency studies such as the SATA paper's T = 20, 40, 60).
+
+    Attributes:
+      inputs: the run's input channels, the order of a sample.
+      targets: the run's target channels (the first is returned by `update`).
+      window: ``T``.
+      model, params, normalizer, config: the loaded run.
+      last: ``[Y]`` estimates of the last update (None before any).
+
+    Raises:
+      JaxgloveError: missing, foreign or corrupt run directory; a model that is not trainable by
+        gradient (``lr``/``rf`` parameters are host objects).
+
+    Examples:
+      >>> est = Estimator("results/runs/sata_lstm")  # doctest: +SKIP
+      >>> force = est.update([0.4, 0.5, 1.2, 0.01, 0.02, 0.0, 0.0])  # doctest: +SKIP
+    """
+
+    def __init__(self, run_dir: Any, which: str = "best", unroll: int | None = None, window: int | None = None):
+        import dataclasses
+
+        import jax
+
+        from jaxglove.train import Run, load_run
+
+        run = run_dir if isinstance(run_dir, Run) else load_run(run_dir, which=which)
+        model, params, normalizer, config = run
+        if not all(hasattr(l, "shape") for l in jax.tree.leaves(params)):
+            raise JaxgloveError(f"model '{model.name}' has host-side parameters and cannot be streamed on device")
+        changes = {}
+        if unroll is not None and hasattr(model.config, "unroll"):
+            changes["unroll"] = int(unroll)
+        if window is not None:
+            if not hasattr(model.config, "window") or int(window) < 1:
+                raise JaxgloveError(f"model '{model.name}' has no window to change (or window {window} < 1)")
+            changes["window"] = int(window)
+        if changes:
+            from jaxglove.nn import get_model
+
+            model = get_model(model.name, config=dataclasses.replace(model.config, **changes))
+        self.model, self.params, self.normalizer, self.config = model, params, normalizer, config
+        self.inputs = tuple(config.inputs)
+        self.targets = tuple(model.targets)
+        self.window = int(getattr(model.config, "window", 1) or 1)
+        self.step = make_step(model.predict, normalizer)
+        buf, cnt = window_init(self.window, len(self.inputs))
+        sample = jax.ShapeDtypeStruct((len(self.inputs),), np.float32)
+        self._compiled = jax.jit(self.step, donate_argnums=(1,)).lower(params, buf, cnt, sample).compile()
+        self._call = lambda b, c, x: self._compiled(self.params, b, c, x)
+        self._init_state()
+
+
+# ----------------------------------------------------------------------------------------------------
+# Export
+
+
+def export(run_dir: Any, out: str | Path, which: str = "best", platforms: Sequence[str] | None = None) -> Path:
+    """Writes a deployment artifact of a run: the streaming step as a serialized `jax.export`.
+
+    The parameters and the normalisation are constants of the exported function, so the artifact
+    alone estimates (see the module docstring for the file format). Impure (writes ``out``).
+
+    Args:
+      run_dir: run directory (or a loaded `jaxglove.train.Run`).
+      out: file to write (a zip archive; conventionally ``*.jgx``).
+      which: checkpoint, ``"best"`` or ``"latest"``.
+      platforms: `jax.export` platforms (default: this one, e.g. ``("cpu",)``).
+
+    Returns:
+      The path written.
+
+    Raises:
+      JaxgloveError: unreadable run, or ``out`` cannot be written.
+    """
+    import jax
+    from jax import export as jexport
+
+    est = Estimator(run_dir, which=which)
+    params = est.params
+
+    def step(buffer, count, sample):
+        return est.step(params, buffer, count, sample)
+
+    buf, cnt = window_init(est.window, len(est.inputs))
+    args = (
+        jax.ShapeDtypeStruct(buf.shape, buf.dtype),
+        jax.ShapeDtypeStruct(cnt.shape, cnt.dtype),
+        jax.ShapeDtypeStruct((len(est.inputs),), np.float32),
+    )
+    kw = {} if platforms is None else {"platforms": tuple(platforms)}
+    exp = jexport.export(jax.jit(step), **kw)(*args)
+    units = {}
+    if not isinstance(run_dir, tuple):
+        try:
+            units = json.loads((Path(run_dir) / "run.json").read_text()).get("units", {})
+        except (OSError, ValueError):
+            units = {}
+    rate = None
+    if not isinstance(run_dir, tuple):
+        try:
+            rate = json.loads((Path(run_dir) / "run.json").read_text()).get("dataset", {}).get("rate_hz")
+        except (OSError, ValueError):
+            rate = None
+    meta = {
+        "format": EXPORT_FORMAT,
+        "format_version": EXPORT_FORMAT_VERSION,
+        "jaxglove_version": __version__,
+        "jax_version": jax.__version__,
+        "model": est.model.name,
+        "inputs": list(est.inputs),
+        "units": units,
+        "targets": list(est.targets),
+        "window": est.window,
+        "rate_hz": rate,
+        "normalizer": est.normalizer.to_dict(),
+        "platforms": list(exp.platforms),
+        "padding": "repeat_first",
+    }
+    out = Path(out)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(out.name + ".tmp")
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED) as z:
+            z.writestr("meta.json", json.dumps(meta, indent=1) + "\n")
+            z.writestr("step.jaxexport", bytes(exp.serialize()))
+        os.replace(tmp, out)
+    except OSError as err:
+        raise JaxgloveError(f"{out}: cannot write ({err.strerror or err})") from None
+    return out
+
+
+class ExportedEstimator(_Streaming):
+    """A streaming estimator loaded from an `export` artifact (no model or training code).
+
+    Same ``update`` / ``update_all`` / ``reset`` / ``run`` as `Estimator`.
+
+    Attributes:
+      meta: the artifact's ``meta.json``.
+      inputs, targets, window: from ``meta``.
+      exported: the deserialized `jax.export.Exported`.
+    """
+
+    def __init__(self, meta: dict, exported: Any):
+        import jax
+
+        self.meta = meta
+        self.inputs = tuple(meta["inputs"])
+        self.targets = tuple(meta["targets"])
+        self.window = int(meta["window"])
+        self.exported = exported
+        self._call = jax.jit(exported.call)
+        self._init_state()
+
+
+def load_exported(path: str | Path) -> ExportedEstimator:
+    """Loads an artifact written by `export` (``jaxglove export``).
+
+    Imports only jax, numpy and this module: neither `jaxglove.nn` nor `jaxglove.train`.
+
+    Args:
+      path: the artifact.
+
+    Returns:
+      An `ExportedEstimator`.
+
+    Raises:
+      JaxgloveError: missing file, not a jaxglove export, unsupported version, corrupt payload.
+    """
+    from jax import export as jexport
+
+    path = Path(path)
+    if not path.is_file():
+        raise JaxgloveError(f"{path}: no such export file")
+    try:
+        with zipfile.ZipFile(path) as z:
+            meta = json.loads(z.read("meta.json"))
+            blob = z.read("step.jaxexport")
+    except (zipfile.BadZipFile, KeyError, ValueError, OSError) as err:
+        raise JaxgloveError(f"{path}: not a jaxglove export ({type(err).__name__})") from None
+    if not isinstance(meta, dict) or meta.get("format") != EXPORT_FORMAT:
+        raise JaxgloveError(f"{path}: not a jaxglove export (format tag missing)")
+    if meta.get("format_version") != EXPORT_FORMAT_VERSION:
+        raise JaxgloveError(f"{path}: export format version {meta.get('format_version')} is not supported")
+    for key in ("inputs", "targets", "window"):
+        if key not in meta:
+            raise JaxgloveError(f"{path}: corrupt export (no '{key}' in meta.json)")
+    try:
+        exported = jexport.deserialize(bytearray(blob))
+    except Exception as err:  # noqa: BLE001 - flatbuffer / version errors of many types
+        raise JaxgloveError(f"{path}: corrupt or incompatible jax.export payload ({type(err).__name__})") from None
+    return ExportedEstimator(meta, exported)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Latency
+
+
+class Latency(NamedTuple):
+    """Per-estimate wall times (ms): median, 99th percentile, mean, and the number of calls."""
+
+    p50_ms: float
+    p99_ms: float
+    mean_ms: float
+    n: int
+
+
+def measure_latency(est: _Streaming, n: int = 2000, warmup: int = 200, seed: int = 0) -> Latency:
+    """Times `update` call by call: a host sample in, a Python float out (what a control loop pays).
+
+    Samples are drawn around the run's normalisation mean (random; the time does not depend on the
+    values). Impure (clock).
+
+    Args:
+      est: an `Estimator` or `ExportedEstimator`.
+      n: timed calls.
+      warmup: untimed calls first.
+      seed: sample draws.
+
+    Returns:
+      `Latency`.
+    """
+    rng = np.random.default_rng(seed)
+    f = len(est.inputs)
+    norm = getattr(est, "normalizer", None)
+    if norm is not None:
+        mean, std = np.asarray(norm.x_mean), np.asarray(norm.x_std)
+    else:
+        nd = est.meta.get("normalizer", {})
+        mean = np.asarray(nd.get("x_mean", np.zeros(f)), np.float32)
+        std = np.asarray(nd.get("x_std", np.ones(f)), np.float32)
+    xs = (mean + std * rng.standard_normal((n + warmup, f))).astype(np.float32)
+    for x in xs[:warmup]:
+        est.update(x)
+    times = np.empty(n)
+    clock = time.perf_counter
+    for i, x in enumerate(xs[warmup:]):
+        t0 = clock()
+        est.update(x)
+        times[i] = clock() - t0
+    ms = times * 1e3
+    return Latency(float(np.percentile(ms, 50)), float(np.percentile(ms, 99)), float(ms.mean()), int(n))
+
+
+__all__ = [
+    "EXPORT_FORMAT",
+    "Estimator",
+    "ExportedEstimator",
+    "Latency",
+    "PAPER_SATA_T40_S",
+    "SINGLE_THREAD_XLA_FLAGS",
+    "export",
+    "load_exported",
+    "make_step",
+    "measure_latency",
+    "pin_single_core",
+    "window_init",
+    "window_push",
+]
