@@ -15,6 +15,7 @@ from typing import Any, Callable
 import jax
 
 ROW_KEYS = ("name", "device", "jaxglove_s", "peer", "peer_s", "ratio")
+_THREADS: list[int] = []  # set by `set_threads`; shown in `device_name`
 
 
 def cpu_name() -> str:
@@ -36,7 +37,7 @@ def device_name() -> str:
     """The device jax computes on by default: ``gpu: NVIDIA H100 80GB HBM3`` or `cpu_name`."""
     dev = jax.devices()[0]
     if dev.platform == "cpu":
-        return cpu_name()
+        return cpu_name() + (f", {_THREADS[0]} thread(s)" if _THREADS else "")
     return f"{dev.platform}: {dev.device_kind}"
 
 
@@ -101,6 +102,81 @@ def median_time(
         sync(out)
         times.append((time.perf_counter() - t0) / number)
     return statistics.median(times)
+
+
+def _calibrate(fn: Callable[[], Any], sync: Callable[[Any], Any], min_time: float) -> int:
+    number = 1
+    while min_time > 0:
+        t0 = time.perf_counter()
+        for _ in range(number):
+            out = fn()
+        sync(out)
+        if time.perf_counter() - t0 >= min_time or number >= 1 << 20:
+            break
+        number *= 2
+    return number
+
+
+def paired_median(
+    a: tuple[Callable[[], Any], Callable[[Any], Any]],
+    b: tuple[Callable[[], Any], Callable[[Any], Any]],
+    repeats: int = 5,
+    warmup: int = 2,
+    min_time: float = 0.0,
+) -> tuple[float, float]:
+    """Medians of two workloads timed in alternation (a, b, a, b, ...), seconds per call each.
+
+    Alternating the repeats makes the ratio of the two robust to a machine whose load changes
+    during the measurement (a shared CPU): both sides see the same conditions.
+
+    Args:
+      a, b: ``(fn, sync)`` pairs as in `median_time`.
+      repeats: timed repeats of each.
+      warmup: untimed calls of each first.
+      min_time: each repeat calls its ``fn`` enough times to take at least this long.
+
+    Returns:
+      ``(seconds_a, seconds_b)``.
+    """
+    for fn, sync in (a, b):
+        for _ in range(warmup):
+            sync(fn())
+    numbers = [_calibrate(fn, sync, min_time) for fn, sync in (a, b)]
+    times: tuple[list[float], list[float]] = ([], [])
+    for _ in range(repeats):
+        for k, (fn, sync) in enumerate((a, b)):
+            t0 = time.perf_counter()
+            for _ in range(numbers[k]):
+                out = fn()
+            sync(out)
+            times[k].append((time.perf_counter() - t0) / numbers[k])
+    return statistics.median(times[0]), statistics.median(times[1])
+
+
+def set_threads(n: int | None) -> None:
+    """Limits both frameworks to ``n`` CPU threads (call before jax initialises its backend).
+
+    jax: ``XLA_FLAGS=--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1`` for one
+    thread (XLA CPU has no finer knob); torch: ``torch.set_num_threads(n)`` and
+    ``set_num_interop_threads(1)``. ``None`` keeps each framework's default (all cores).
+    """
+    if n is None:
+        return
+    _THREADS[:] = [n]
+    if n == 1:
+        flags = os.environ.get("XLA_FLAGS", "")
+        if "xla_cpu_multi_thread_eigen" not in flags:
+            os.environ["XLA_FLAGS"] = (flags + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1").strip()
+    try:
+        import torch
+
+        torch.set_num_threads(n)
+        try:
+            torch.set_num_interop_threads(1)
+        except RuntimeError:
+            pass
+    except ImportError:
+        pass
 
 
 def row(name: str, jaxglove_s: float, peer: str, peer_s: float | None, device: str | None = None, **extra) -> dict:

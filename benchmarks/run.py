@@ -51,6 +51,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--suite", default=",".join(SUITES), help=f"comma-separated suites (default: {','.join(SUITES)})")
     p.add_argument("--quick", action="store_true", help="small repeats; epochs timed in part and extrapolated")
     p.add_argument("--json", metavar="OUT.json", help="write the rows here")
+    p.add_argument(
+        "--threads", type=int, default=None,
+        help="CPU threads for both jax and torch (1: single-threaded XLA and torch; default: each framework's own)",
+    )
     args = p.parse_args(argv)
     suites = [s.strip() for s in args.suite.split(",") if s.strip()]
     unknown = [s for s in suites if s not in SUITES]
@@ -58,9 +62,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[run] unknown suite(s) {unknown}; known: {', '.join(SUITES)}", file=sys.stderr)
         return 2
 
+    from benchmarks.common import set_threads
+
+    set_threads(args.threads)
     from benchmarks.common import device_name, markdown_table
 
-    print(f"[run] device: {device_name()}; quick={args.quick}", file=sys.stderr)
+    print(f"[run] device: {device_name()}; quick={args.quick}; threads={args.threads or 'default'}", file=sys.stderr)
     rows = run_suites(suites, args.quick)
     if args.json:
         with open(args.json, "w") as f:

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from benchmarks.common import device_name, jax_sync, median_time, row, torch_device, torch_sync
+from benchmarks.common import paired_median, device_name, jax_sync, median_time, row, torch_device, torch_sync
 
 MODELS = ("lstm", "sata_lstm", "bt_lstm")
 BATCH = 32
@@ -222,8 +222,9 @@ def bench_step(model: Any, quick: bool, batch: int = BATCH, seed: int = 0) -> di
     tstep = torch_train_step(module, model.loss_weights)
     xt, yt = torch.from_numpy(x).to(dev), torch.from_numpy(y).to(dev)
     repeats, min_time = (5, 0.2) if quick else (11, 0.5)
-    j_s = median_time(jfn, jax_sync, repeats=repeats, warmup=3, min_time=min_time)
-    t_s = median_time(lambda: tstep(xt, yt), lambda _: torch_sync(dev), repeats=repeats, warmup=3, min_time=min_time)
+    j_s, t_s = paired_median(
+        (jfn, jax_sync), (lambda: tstep(xt, yt), lambda _: torch_sync(dev)), repeats=repeats, warmup=3, min_time=min_time
+    )
     return row(f"train_step/{model.name}", j_s, "torch eager", t_s, note=f"B={batch}, T={model.config.window}")
 
 
@@ -290,8 +291,7 @@ def bench_epoch(model: Any, quick: bool, seed: int = 0) -> dict:
     torch_epoch(tstep, Xt, Yt, et, min(3, steps), model.config.window)()
     torch_sync(dev)
     repeats = 3 if quick else 1
-    j_s = median_time(jfn, jax_sync, repeats=repeats, warmup=1 if quick else 0)
-    t_s = median_time(tepoch, lambda _: torch_sync(dev), repeats=repeats, warmup=0)
+    j_s, t_s = paired_median((jfn, jax_sync), (tepoch, lambda _: torch_sync(dev)), repeats=repeats, warmup=0)
     note = f"{full_steps} steps of B={BATCH} ({len(ends)} windows; {source})"
     if steps != full_steps:
         note += f"; timed {steps} steps, extrapolated x{scale:.1f}"
