@@ -1,6 +1,47 @@
-"""SATA-LSTM protocol: grasp-and-release of 7 cylinders with the NAME-TAG glove (placeholder)."""
+"""SATA-LSTM protocol: grasp-and-release of 7 cylinders of graded stiffness with the NAME-TAG glove.
+
+Each trial (SATA Sec. III.B.2): the glove starts open with the encoders zeroed; the flexion motor
+pulls about 9.4 cm of flexion wire on its 1 cm spool while the extension motor slightly releases the
+extension wire; after a hold both return to their initial positions. The FSR on the index fingertip
+measures the force. Sampling at 100 Hz.
+
+Trial timing (``jaxglove.plant.drives.sata_grasp_command``): rest 0.2 s, close 1.5 s (raised
+cosine), hold 1.5 s, release 1.5 s, rest 0.5 s = 5.2 s, 520 samples; ``--quick``: hold 0.8 s and
+final rest 0.3 s = 4.3 s, 430 samples. The current limit of the flexion motor stops it short of the
+9.4 cm on stiff objects, so the encoder travels further on softer ones (SATA Fig. 2).
+
+Splits and counts (full / ``quick``):
+
+* ``train`` 80 / 10 and ``test`` 20 / 3 trials of each of ``O1``..``O7`` (SATA Table I: "80 trials
+  for each object were used for training and validation, and 20 trials were used for testing");
+* ``daily`` 20 / 3 trials of each of ``letter_cup`` and ``tennis_ball`` (SATA Sec. IV.E; never used
+  for training);
+* ``repeat`` 20 / 3 trials of each of ``O1``..``O7`` on a *reassembled system* on *another day*
+  (SATA Sec. IV.F): one draw, shared by the whole split, of a re-mounted actuation: sheath bending
+  ``theta_offset`` + N(0, 0.15 rad), wire slack / pretension ``flex_slack`` + N(0, 2 mm) and
+  ``ext_slack`` + N(0, 1 mm), load-cell offsets + N(0, 0.3 N) and gains x (1 + N(0, 0.03)) (flexion and extension),
+  FSR offset + N(0, 0.1 N); and its own noise realisations. The values used are in
+  ``meta["repeat_plant"]``.
+
+Per trial: the object's stiffness is drawn from N(mean, std) of Table I (O7, rigid PLA: the plant's
+rigid contact stiffness ``jaxglove.plant.objects.RIGID_STIFFNESS``, std 0); the object is placed
+with a jitter of N(0, 1 mm) along the grasp direction (``object_span``). Metadata per trial:
+``stiffness`` (N/m, float32-rounded, = the ``stiffness`` target), ``rigid``, ``span`` (m), and
+``reassembled`` for ``repeat``.
+
+Channels (SATA Table II): inputs ``ext_tension_middle``, ``ext_tension_index``, ``flex_tension``
+(N, drive-side load cells), ``encoder`` (m of flexion wire pulled in at the spool), ``current`` (A,
+flexion motor), ``d_encoder`` (m), ``d_current`` (A) (differences to the previous sample, the first
+sample 0); targets ``force`` (FSR reading, N) and ``stiffness`` (N/m, the trial's object).
+
+References:
+  SATA paper (``/work/shared/papers/000_d6e51ae69b60506f.txt``): Sec. III.A-B, Table I (objects),
+  Table II (inputs), Sec. IV.E (daily objects), Sec. IV.F (repeatability).
+"""
 
 from __future__ import annotations
+
+import numpy as np
 
 INPUTS = ("ext_tension_middle", "ext_tension_index", "flex_tension", "encoder", "current", "d_encoder", "d_current")
 TARGETS = ("force", "stiffness")
@@ -8,12 +49,173 @@ UNITS = {
     "ext_tension_middle": "N",
     "ext_tension_index": "N",
     "flex_tension": "N",
-    "encoder": "rad",
+    "encoder": "m",
     "current": "A",
-    "d_encoder": "rad",
+    "d_encoder": "m",
     "d_current": "A",
     "force": "N",
     "stiffness": "N/m",
 }
 RATE_HZ = 100.0
 WINDOW = 40
+VARIANT = "sata"
+
+#: Rigid PLA stand-in (N/m); = ``jaxglove.plant.objects.RIGID_STIFFNESS`` (checked in the tests).
+RIGID_STIFFNESS = 2.0e4
+
+#: Objects: SATA Table I (5 cm x 10 cm cylinders) and the daily objects of Sec. IV.E.
+#: stiffness mean / std in N/m; diameter in m (the object span between thumb guard and fingertips).
+OBJECTS = {
+    "O1": {"material": "Ecoflex-0030", "stiffness_mean": 567.0, "stiffness_std": 17.0, "rigid": False, "diameter": 0.05},
+    "O2": {"material": "Ecoflex-0050", "stiffness_mean": 683.0, "stiffness_std": 15.0, "rigid": False, "diameter": 0.05},
+    "O3": {"material": "Ecoflex-0030 : Dragonskin 10 = 1:1", "stiffness_mean": 950.0, "stiffness_std": 19.0, "rigid": False, "diameter": 0.05},
+    "O4": {"material": "Ecoflex-0030 : Dragonskin 10 = 1:3", "stiffness_mean": 1433.0, "stiffness_std": 33.0, "rigid": False, "diameter": 0.05},
+    "O5": {"material": "Ecoflex-0030 : Dragonskin 10 = 1:6", "stiffness_mean": 1733.0, "stiffness_std": 21.0, "rigid": False, "diameter": 0.05},
+    "O6": {"material": "Dragonskin 10", "stiffness_mean": 1967.0, "stiffness_std": 15.0, "rigid": False, "diameter": 0.05},
+    "O7": {"material": "3D-printed PLA", "stiffness_mean": RIGID_STIFFNESS, "stiffness_std": 0.0, "rigid": True, "diameter": 0.05},
+    "letter_cup": {"material": "paper letter cup", "stiffness_mean": 1215.0, "stiffness_std": 24.0, "rigid": False, "diameter": 0.05},
+    "tennis_ball": {"material": "tennis ball", "stiffness_mean": 4130.0, "stiffness_std": 65.0, "rigid": False, "diameter": 0.05},
+}
+MAIN_OBJECTS = ("O1", "O2", "O3", "O4", "O5", "O6", "O7")
+DAILY_OBJECTS = ("letter_cup", "tennis_ball")
+
+#: Trials per object: split -> (full, quick).
+COUNTS = {"train": (80, 10), "test": (20, 3), "daily": (20, 3), "repeat": (20, 3)}
+#: Trial phases (s): full and quick.
+TIMING = {
+    False: {"start_s": 0.2, "grasp_s": 1.5, "hold_s": 1.5, "release_s": 1.5, "rest_s": 0.5},
+    True: {"start_s": 0.2, "grasp_s": 1.5, "hold_s": 0.8, "release_s": 1.5, "rest_s": 0.3},
+}
+PULL = 0.094  # m of flexion wire (SATA Sec. III.B.2: "about 9.4 cm")
+EXT_RELEASE = 0.02  # m of extension wire released ("slightly release")
+PLACEMENT_STD = 0.001  # m, object placement jitter along the grasp direction
+
+#: The reassembled system of the ``repeat`` split: name -> ("add" | "mul", std or half-width).
+REPEAT_PERTURBATION = {
+    "theta_offset": ("add", 0.15),
+    "flex_slack": ("add", 0.002),
+    "ext_slack": ("add", 0.001),
+    "flex_tension_offset": ("add", 0.3),
+    "ext_tension_offset": ("add", 0.3),
+    "flex_tension_gain": ("mul", 0.03),
+    "ext_tension_gain": ("mul", 0.03),
+    "force_offset": ("add", 0.1),
+}
+_PROTECTED = {
+    "object_stiffness": "drawn per trial from the objects' stiffness; choose objects with --objects",
+    "object_span": "the objects' diameter with a placement jitter",
+}
+_OUTPUTS = ("ext_tension_middle", "ext_tension_index", "flex_tension", "encoder", "current", "force")
+
+
+def _trial_plan(objects, quick):
+    """[(split, object)] in dataset order: train, test of each main object, then daily, repeat."""
+    plan = []
+    for split in ("train", "test"):
+        plan += [(split, o) for o in MAIN_OBJECTS if o in objects]
+    plan += [("daily", o) for o in DAILY_OBJECTS if o in objects]
+    plan += [("repeat", o) for o in MAIN_OBJECTS if o in objects]
+    return [(s, o, COUNTS[s][1 if quick else 0]) for s, o in plan]
+
+
+def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=None, progress: bool = False):
+    """Simulates the SATA data collection on the NAME-TAG plant.
+
+    Args:
+      seed: random seed: stiffness draws, placements, the reassembly and all sensor noise.
+      quick: the small version (10 + 3 trials per object, 3 per daily / repeat object, 0.8 s holds).
+      objects: names among ``O1``..``O7``, ``letter_cup``, ``tennis_ball``; default all.
+      plant_overrides: plant parameter name -> value (``--set plant.NAME=VALUE``).
+      progress: tqdm bar of simulated chunks.
+
+    Returns:
+      A ``Dataset`` (see the module docstring for splits, channels and metadata).
+
+    Raises:
+      JaxgloveError: unknown object, unknown or out-of-bounds plant parameter.
+
+    References:
+      SATA paper, Sec. III.B.2 (protocol), Table I (stiffness), Sec. IV.E-F (daily, repeat).
+    """
+    import jax
+
+    from jaxglove.data.dataset import Trial
+    from jaxglove.data.protocols import _tendon
+    from jaxglove.plant import drives
+
+    names = _tendon.select_objects(tuple(OBJECTS), objects, "sata")
+    base = _tendon.plant_params(VARIANT, plant_overrides, _PROTECTED)
+    repeat_params, repeat_changed = _tendon.perturb(
+        base, jax.random.fold_in(jax.random.key(seed), 1000), REPEAT_PERTURBATION
+    )
+    timing = TIMING[bool(quick)]
+    command = np.asarray(drives.sata_grasp_command(RATE_HZ, pull=PULL, ext_release=EXT_RELEASE, **timing))
+    n_samples = command.shape[0]
+
+    pieces = []
+    plan = _trial_plan(names, quick)
+    groups: dict[bool, list] = {False: [], True: []}  # reassembled? -> [(split, obj, i, key, k, span)]
+    for split, obj, n in plan:
+        info = OBJECTS[obj]
+        code = list(OBJECTS).index(obj)
+        keys, draws, _ = _tendon.trial_draws(seed, split, code, n)
+        k = info["stiffness_mean"] + info["stiffness_std"] * draws[:, 0]
+        span = info["diameter"] + PLACEMENT_STD * draws[:, 1]
+        for i in range(n):
+            groups[split == "repeat"].append((split, obj, i, keys[i], float(np.float32(k[i])), float(np.float32(span[i])), info))
+
+    results = {}
+    for reassembled, trials in groups.items():
+        if not trials:
+            continue
+        b = len(trials)
+        out = _tendon.run_batched(
+            VARIANT,
+            RATE_HZ,
+            repeat_params if reassembled else base,
+            {
+                "object_stiffness": np.array([t[4] for t in trials]),
+                "object_span": np.array([t[5] for t in trials]),
+            },
+            np.broadcast_to(command, (b,) + command.shape),
+            np.zeros((b, n_samples, 2), np.float32),
+            np.stack([t[3] for t in trials]),
+            _OUTPUTS,
+            progress=progress,
+            desc="sata repeat" if reassembled else "sata",
+        )
+        for j, t in enumerate(trials):
+            results[(t[0], t[1], t[2])] = (t, {c: out[c][j] for c in _OUTPUTS})
+
+    for split, obj, n in plan:
+        for i in range(n):
+            (_, _, _, _, k, span, info), r = results[(split, obj, i)]
+            x = np.stack(
+                [r["ext_tension_middle"], r["ext_tension_index"], r["flex_tension"], r["encoder"], r["current"],
+                 _tendon.diff0(r["encoder"]), _tendon.diff0(r["current"])],
+                axis=1,
+            )
+            y = np.stack([r["force"], np.full(n_samples, k, np.float32)], axis=1)
+            meta = {"stiffness": k, "rigid": bool(info["rigid"]), "span": span}
+            if split == "repeat":
+                meta["reassembled"] = True
+            pieces.append((Trial(obj, split, meta), x, y))
+
+    meta = {
+        "source": "simulated",
+        "seed": int(seed),
+        "quick": bool(quick),
+        "objects": {o: dict(OBJECTS[o]) for o in names},
+        "plant_variant": VARIANT,
+        "plant": _tendon.param_values(base),
+        "plant_overrides": {k: float(v) for k, v in (plant_overrides or {}).items()},
+        "repeat_plant": repeat_changed,
+        "trial_timing_s": dict(timing),
+        "command": {"pull_m": PULL, "ext_release_m": EXT_RELEASE, "placement_std_m": PLACEMENT_STD},
+        "protocol_notes": (
+            "SATA (Sec. III.B.2): grasp-and-release at 100 Hz; train/test 80/20 (quick 10/3) per object O1-O7; "
+            "daily: letter_cup, tennis_ball (never trained on); repeat: reassembled actuation (repeat_plant) "
+            "on another day (own noise). O7 rigid: plant rigid contact stiffness."
+        ),
+    }
+    return _tendon.assemble("sata", RATE_HZ, INPUTS, TARGETS, UNITS, pieces, meta)
