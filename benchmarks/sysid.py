@@ -1,0 +1,176 @@
+"""System identification: exact forward-mode Jacobians vs central differences, same LM loop.
+
+One problem: recover ``mu``, ``tendon_stiffness``, ``object_stiffness``, ``object_damping`` of the SATA
+plant from noisy trials (``quick``: 4 short trials of 1.3 s, generated from the noise-free signals
+at known parameters plus the plant's sensor-noise model; full: 4 trials of O4 from the SATA protocol
+``simulate(quick=True, plant_overrides=...)``), starting 20-25 % away. Both solvers run
+`jaxglove.sysid.solve` (Levenberg-Marquardt, identical damping logic) on one batched
+residual-and-Jacobian program: ``jax.jacfwd`` (exact) or ``2n + 1`` residual evaluations vmapped in
+one program (central differences, step 1e-2 in the logistic coordinates). The exact solver runs to
+convergence; its final cost (+0.1 %) is the target that both are then timed to reach (compilation
+excluded: each program is warmed up first). ``ratio = peer_s / jaxglove_s``.
+
+Run: ``python -m benchmarks.sysid [--full]`` or ``python -m benchmarks.run --suite sysid``.
+
+Also ``python -m benchmarks.sysid --recalibrate``: the recalibration workflow end to end on quick
+SATA data (simulate, train a small LSTM, `jaxglove.sysid.recalibrate`), printing RMSE before/after.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+NAMES = ("mu", "tendon_stiffness", "object_stiffness", "object_damping")
+TRUE = {"mu": 0.15, "tendon_stiffness": 3000.0, "object_stiffness": 1200.0, "object_damping": 8.0}
+START = {"mu": 0.12, "tendon_stiffness": 2400.0, "object_stiffness": 1500.0, "object_damping": 6.0}
+TIMING = {"start_s": 0.1, "grasp_s": 0.5, "hold_s": 0.25, "release_s": 0.4, "rest_s": 0.05}
+THETAS = (0.0, 1.5, 3.0, 4.5)
+
+
+def _noise(sim, channels, rng):
+    from jaxglove.plant import glove
+
+    p = glove.default_params("sata")
+    out = sim.copy()
+    for k, c in enumerate(channels):
+        v = sim[..., k]
+        if "tension" in c:
+            out[..., k] = v + float(p.loadcell_noise) * rng.normal(size=v.shape)
+        elif c == "current":
+            out[..., k] = v + float(p.current_noise) * rng.normal(size=v.shape)
+        elif c == "encoder":
+            out[..., k] = float(p.encoder_resolution) * np.round(v / float(p.encoder_resolution))
+        elif c == "force":
+            out[..., k] = v + (float(p.force_noise) + float(p.force_noise_rel) * np.abs(v)) * rng.normal(size=v.shape)
+    return out
+
+
+def quick_dataset(seed: int = 0):
+    """4 short SATA trials of O4-like object (k = 1200 N/m), theta 0-4.5 rad, known parameters."""
+    import jax.numpy as jnp
+
+    from jaxglove import sysid
+    from jaxglove.data.dataset import Dataset, Trial
+    from jaxglove.plant import drives
+
+    n = drives.sata_grasp_command(100.0, **TIMING).shape[0]
+    nt = len(THETAS)
+    chans = sysid.RESIDUAL_CHANNELS["sata"]
+    trials = tuple(Trial("O4", "train", {"stiffness": TRUE["object_stiffness"], "span": 0.05, "theta": th})
+                   for th in THETAS)
+    skel = Dataset(protocol="sata", rate_hz=100.0, input_names=chans[:-1], target_names=("force",),
+                   units={c: ("A" if c == "current" else "m" if c == "encoder" else "N") for c in chans},
+                   x=np.zeros((n * nt, 5), np.float32), y=np.zeros((n * nt, 1), np.float32),
+                   time=np.tile(np.arange(n) / 100.0, nt), offsets=np.arange(nt + 1, dtype=np.int64) * n,
+                   trials=trials, meta={"trial_timing_s": dict(TIMING),
+                                        "command": {"pull_m": 0.094, "ext_release_m": 0.02}})
+    gen = sysid.build_problem(skel, NAMES, list(range(nt)), scale={c: 1.0 for c in chans})
+    z = sysid.to_unconstrained(gen, np.array([TRUE[k] for k in NAMES]))
+    r, _ = sysid._compiled("exact")(gen, jnp.asarray(z[None], jnp.float32))
+    sim = np.asarray(r[0]).reshape(np.asarray(gen.measured).shape)
+    flat = _noise(sim, gen.channels, np.random.default_rng(seed)).reshape(-1, len(chans))
+    return Dataset(**{**skel.__dict__, "x": flat[:, :5].astype(np.float32), "y": flat[:, 5:].astype(np.float32)})
+
+
+def full_dataset(seed: int = 0):
+    """4 train trials of O4 from the SATA protocol (quick) with the known parameters."""
+    from jaxglove.data.protocols import sata
+
+    ds = sata.simulate(seed=seed, quick=True, objects=["O4"],
+                       plant_overrides={k: v for k, v in TRUE.items() if k != "object_stiffness"})
+    return ds.select(ds.trial_indices("train")[:4])
+
+
+def run(quick: bool = True) -> list[dict]:
+    """Rows ``sysid/lm_exact_vs_fd``: wall time to the exact solver's final cost, iterations, errors."""
+    import jax.numpy as jnp
+
+    from benchmarks.common import device_name
+    from jaxglove import sysid
+
+    ds = quick_dataset() if quick else full_dataset()
+    truth = dict(TRUE)
+    if not quick:
+        truth["object_stiffness"] = float(np.mean([t.meta["stiffness"] for t in ds.trials]))
+    problem = sysid.build_problem(ds, NAMES, list(range(ds.num_trials)))
+    z0 = sysid.to_unconstrained(problem, np.array([START[k] for k in NAMES]))[None]
+    fns = {"exact": sysid._compiled("exact"), "fd": sysid._compiled("fd", 1e-2)}
+    rj = {k: (lambda z, f=f: f(problem, jnp.asarray(z))) for k, f in fns.items()}
+    for f in rj.values():  # compile + warm up
+        f(z0.astype(np.float32))
+    ref = sysid.solve(rj["exact"], z0, max_iter=30, ftol=1e-7)
+    target = float(ref.cost[0]) * (1 + 1e-3)
+    ex = sysid.solve(rj["exact"], z0, max_iter=30, target_cost=target)
+    fd = sysid.solve(rj["fd"], z0, max_iter=60, target_cost=target)
+    theta = lambda tr: np.asarray(sysid.to_physical(problem, jnp.asarray(tr.z[0], jnp.float32)))
+    err = lambda tr: {k: float(abs(v / truth[k] - 1)) for k, v in zip(NAMES, theta(tr))}
+    row = {
+        "name": "sysid/lm_exact_vs_fd" + ("" if quick else "_protocol"),
+        "device": device_name(),
+        "jaxglove_s": ex.time_s,
+        "peer": "central-difference Jacobian, same LM loop",
+        "peer_s": fd.time_s,
+        "ratio": fd.time_s / ex.time_s,
+        "iterations": ex.iterations,
+        "peer_iterations": fd.iterations,
+        "cost": float(ex.cost[0]),
+        "peer_cost": float(fd.cost[0]),
+        "target_cost": target,
+        "peer_reached_target": bool(fd.cost[0] <= target),
+        "s_per_iteration": ex.time_s / max(ex.evaluations, 1),
+        "peer_s_per_iteration": fd.time_s / max(fd.evaluations, 1),
+        "trials": ds.num_trials,
+        "samples_per_trial": int(ds.trial_lengths()[0]),
+        "rel_error": err(ex),
+        "peer_rel_error": err(fd),
+    }
+    return [row]
+
+
+def recalibration_demo(workdir: str | None = None, epochs_train: int = 3, objects=("O2", "O4", "O6")) -> dict:
+    """The recalibration workflow on quick SATA data: simulate, train, recalibrate (slow: minutes)."""
+    from jaxglove import sysid
+    from jaxglove.data import dataset
+    from jaxglove.data.protocols import sata
+    from jaxglove.train import train
+
+    work = Path(workdir or tempfile.mkdtemp(prefix="jaxglove_recal_"))
+    data_dir = work / "data"
+    if not (data_dir / "dataset.json").is_file():
+        dataset.save(sata.simulate(seed=0, quick=True, objects=list(objects)), data_dir)
+    ds = dataset.load(data_dir)
+    run_dir = work / "run"
+    if not (run_dir / "run.json").is_file():
+        train(ds, model={"name": "lstm", "hidden_size": 32, "num_layers": 1, "window": 40, "num_features": 7},
+              epochs=epochs_train, run_dir=run_dir, stride=4)
+    t0 = time.perf_counter()
+    res = sysid.recalibrate(run_dir, ds, trials=3, epochs=2, out=work / "recal", progress=lambda m: print(m, file=sys.stderr))
+    res["workflow_s"] = time.perf_counter() - t0
+    res["workdir"] = str(work)
+    return res
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--full", action="store_true", help="protocol data instead of the quick trials")
+    p.add_argument("--recalibrate", action="store_true", help="run the recalibration workflow demo")
+    p.add_argument("--workdir", default=None)
+    args = p.parse_args(argv)
+    if args.recalibrate:
+        res = recalibration_demo(args.workdir)
+        print(json.dumps({k: res[k] for k in ("before", "after", "overrides", "fit_trials", "workflow_s", "workdir")}, indent=1))
+        return 0
+    for row in run(quick=not args.full):
+        print(json.dumps(row, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
