@@ -55,3 +55,15 @@ def sata_small():
 @pytest.fixture
 def bt_small():
     return hand_built("bt", lengths=(40, 44))
+
+
+@pytest.fixture(scope="session")
+def sata_real(tmp_path_factory):
+    """The quick SATA protocol for O1 (softest) and O7 (rigid) on the real MJX plant, simulated once
+    per session through the CLI and loaded back from disk (32 trials; the MJX compile dominates)."""
+    from jaxglove.cli import main
+    from jaxglove.data import load
+
+    out = tmp_path_factory.mktemp("sata_real") / "ds"
+    assert main(["simulate", "sata", "--quick", "--objects", "O1,O7", "--seed", "0", "--quiet", "--out", str(out)]) == 0
+    return load(out)

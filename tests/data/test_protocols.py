@@ -25,7 +25,8 @@ def _fake_batched(variant, rate_hz):
         z = jax.random.normal(key, (cmd.shape[0],))
         pos = cmd[:, 0]
         contact = jax.nn.relu(pos - 0.03)
-        force = p.object_stiffness * contact * 0.05 * (0.06 / p.object_span) + 0.05 * z + p.force_offset
+        force_true = p.object_stiffness * contact * 0.05 * (0.06 / p.object_span) * jnp.exp(-0.1 * th[:, 0])
+        force = force_true + 0.05 * z + p.force_offset
         flex = 500.0 * pos * jnp.exp(p.mu * (th[:, 0] + p.theta_offset)) * p.flex_tension_gain + p.flex_tension_offset
         ext = (1.0 - pos) * p.ext_tension_gain + p.ext_tension_offset
         return {
@@ -35,6 +36,7 @@ def _fake_batched(variant, rate_hz):
             "encoder": jnp.round(pos / 2e-5) * 2e-5,
             "current": 0.4 * jnp.tanh(100.0 * pos) + 0.001 * z,
             "force": force,
+            "force_true": force_true,
             "position": pos + 1e-5 * z,
             "ext_tension": ext,
             "flex_bending": th[:, 0],
@@ -166,7 +168,16 @@ def test_bt_full_protocol(fake_plant):
     lengths = ds.trial_lengths()
     assert lengths.min() >= 320 and lengths.max() <= 400 and len(set(lengths)) > 10
     eps = np.array([t.meta["end_point"] for t in ds.trials])
-    assert bt.END_POINT[0] <= eps.min() and eps.max() <= bt.END_POINT[1] and eps.std() > 0.006
+    ranges = ds.meta["command"]["end_point_range_m"]
+    for o, (lo, hi) in ranges.items():
+        e = eps[[i for i, t in enumerate(ds.trials) if t.object == o]]
+        assert lo <= e.min() and e.max() <= hi and e.max() - e.min() > 0.5 * (hi - lo), o
+    # Calibrated on the stand-in: peak force 0.05 * k_obj * (e - 0.03) * (0.06 / size) * exp(-0.1 pi) = 5 N ..16 N.
+    k = 1.5e4 * 0.05 * np.exp(-0.1 * np.pi)
+    for o in ("S1", "S5"):
+        size = bt.OBJECTS[o]["size"]
+        want = [0.03 + f / (k * 0.06 / size) for f in bt.FORCE_RANGE]
+        np.testing.assert_allclose(ranges[o], want, atol=0.003)
     thetas = np.array([t.meta["theta"] for t in ds.trials if t.split in ("train", "test")])
     assert thetas.min() >= 0.0 and thetas.max() <= 2 * math.pi and thetas.max() - thetas.min() > 5.5
     assert ds.meta["objects"]["S3"]["size"] == 0.078
@@ -186,7 +197,8 @@ def test_bt_full_protocol(fake_plant):
             assert th.max() - th.min() < 1e-5 and th[0] == pytest.approx(t.meta["theta"], abs=1e-5)
         # Longer end-points take longer to reach (grasp 2-3 s "depending on the angular distance").
     gs = np.array([t.meta["grasp_s"] for t in ds.trials])
-    assert np.corrcoef(eps, gs)[0, 1] > 0.99
+    s1 = [i for i, t in enumerate(ds.trials) if t.object == "S1"]
+    assert np.corrcoef(eps[s1], gs[s1])[0, 1] > 0.99
     assert set(ds.meta["repeat_plant"]) == set(bt.REPEAT_PERTURBATION)
 
 

@@ -19,7 +19,7 @@ CHUNK = 16
 
 #: Codes folded into the seed's key, one per split (so that each split draws its own noise: the
 #: ``repeat`` split is "another day").
-SPLIT_CODES = {"train": 1, "test": 2, "daily": 3, "repeat": 4, "dynamic": 5}
+SPLIT_CODES = {"train": 1, "test": 2, "daily": 3, "repeat": 4, "dynamic": 5, "reassembly": 100}
 
 
 def select_objects(available: Sequence[str], requested: Sequence[str] | None, protocol: str) -> list[str]:
@@ -191,32 +191,31 @@ def run_batched(
     return {ch: np.concatenate(v, axis=0) for ch, v in out.items()}
 
 
-def perturb(params, key, table):
+def perturb(params, seed: int, table):
     """A reassembled system: ``params`` with the parameters of ``table`` drawn around their values.
 
     ``table``: name -> (how, s): ``"add"`` adds N(0, s), ``"mul"`` multiplies by 1 + N(0, s),
     ``"uniform_mul"`` by 1 + U(-s, s) (s in the parameter's unit or dimensionless). Values are
     clipped to the bounds of ``jaxglove.plant.glove.PARAMS``; names the plant lacks are skipped.
+    The draws are keyed from ``seed`` (one reassembly per seed).
 
     Returns:
       ``(params, changed)``: the new parameters and name -> new value (float).
     """
-    import jax
-
     from jaxglove.plant import glove
 
-    keys = jax.random.split(key, len(table))
+    _, normal, uniform = trial_draws(seed, "reassembly", 0, len(table))
     changed = {}
-    for k, (name, (how, s)) in zip(keys, table.items()):
+    for j, (name, (how, s)) in enumerate(table.items()):
         if name not in glove.PARAMS:  # plant without this parameter: nothing to re-mount
             continue
         v = float(np.asarray(getattr(params, name)))
         if how == "add":
-            v = v + s * float(jax.random.normal(k))
+            v = v + s * normal[j, 0]
         elif how == "mul":
-            v = v * (1.0 + s * float(jax.random.normal(k)))
+            v = v * (1.0 + s * normal[j, 0])
         else:  # uniform_mul
-            v = v * (1.0 + s * float(jax.random.uniform(k, minval=-1.0, maxval=1.0)))
+            v = v * (1.0 + s * (2.0 * uniform[j, 0] - 1.0))
         lo, hi = glove.PARAMS[name][1]
         changed[name] = float(np.float32(min(max(v, lo), hi)))
     return params.replace(**{k: np.float32(v) for k, v in changed.items()}), changed

@@ -1,8 +1,9 @@
 """BT-LSTM protocol: Exo-Glove Poly II grasping a hand dynamometer of 5 sizes, random sheath bending.
 
 Each trial (BT Sec. III.B): from the fully extended glove the flexion actuator is commanded to a
-random end-point, drawn uniformly per trial so that the peak dynamometer force lies in about 5-16 N,
-while the extension actuator pushes its wire out; the grasp lasts 2.0-3.0 s depending on the
+random end-point, drawn uniformly per trial in a range calibrated per size so that the peak
+dynamometer force lies in about 5-16 N (``calibrate_end_points``: two chunks of calibration grasps at
+180 deg of bending before the trials; the ranges are in ``meta["command"]``), while the extension actuator pushes its wire out; the grasp lasts 2.0-3.0 s depending on the
 distance (a ramp of ``1.5 + 1.0 u`` s to the end-point, ``u`` in [0, 1] its position in the
 end-point range, then a 0.5 s hold), and the full release 1.5 s; then 0.3 s of rest. Sampling at
 80 Hz; a trial lasts 4.0-5.0 s (320-400 samples, ``--quick``: the same).
@@ -77,8 +78,13 @@ OBJECTS = {f"S{i + 1}": {"size": s, "spacers": i} for i, s in enumerate((0.068, 
 
 #: Trials per size: split -> (full, quick).
 COUNTS = {"train": (40, 8), "test": (10, 3), "dynamic": (10, 2), "repeat": (10, 2)}
-#: Uniform range of the flexion end-point (m of wire): peak forces of about 5-16 N on the default plant.
-END_POINT = (0.030, 0.060)
+#: Target range of the peak dynamometer force (N), BT Sec. III.B.
+FORCE_RANGE = (5.0, 16.0)
+#: End-points of the calibration grasps (m of wire), and the limits of the calibrated range.
+CALIBRATION_END_POINTS = (0.015, 0.075)
+END_POINT_LIMITS = (0.01, 0.08)
+CALIBRATION_THETA = math.pi  # rad, the middle of the 0-360 deg relocation range
+CALIBRATION_CHUNKS = 2  # vmapped chunks of calibration grasps (6 end-points per size for 5 sizes)
 EXT_RATIO = 0.8  # extension wire pushed out per metre of flexion wire
 START_S, HOLD_S, RELEASE_S, REST_S = 0.2, 0.5, 1.5, 0.3
 RAMP_S = (1.5, 2.5)  # ramp to the end-point; grasp = ramp + hold = 2.0-3.0 s (BT Sec. III.B)
@@ -135,6 +141,50 @@ def command_profile(end_point: float, ramp_s: float, n: int) -> tuple[np.ndarray
     return command.astype(np.float32), grasp, moving, min(length, n)
 
 
+def calibrate_end_points(params, names, progress: bool = False) -> dict[str, tuple[float, float]]:
+    """Per size, the flexion end-points whose grasps peak at the ends of ``FORCE_RANGE``.
+
+    Like an experimenter setting up the BT protocol, a few calibration grasps (two vmapped chunks:
+    end-points spread over ``CALIBRATION_END_POINTS``, sheath bending ``CALIBRATION_THETA``, no
+    noise used) measure the true peak force against the end-point; the range is read off by
+    linear interpolation (clipped to ``END_POINT_LIMITS``). Trials then draw their end-point
+    uniformly in it, so the peak forces span about 5-16 N whatever the plant's parameters.
+
+    Args:
+      params: ``GloveParams`` of the plant (after overrides).
+      names: the sizes to calibrate.
+
+    Returns:
+      size -> ``(lo, hi)`` end-points (m of wire), float32-rounded.
+
+    References:
+      BT paper, Sec. III.B: "commanded end-point encoder values for the flexion actuator were
+      randomly assigned with uniform distribution in order for the output fingertip forces to have
+      the values between 5 to 16 Newtons during firm grasp".
+    """
+    from jaxglove.data.protocols import _tendon
+
+    per = max(3, CALIBRATION_CHUNKS * _tendon.CHUNK // len(names))
+    grid = np.linspace(CALIBRATION_END_POINTS[0], CALIBRATION_END_POINTS[1], per)
+    n_max = trial_length()
+    rows = [(o, e) for o in names for e in grid]
+    commands = np.stack([command_profile(e, RAMP_S[1], n_max)[0] for _, e in rows])
+    theta = np.full(commands.shape, CALIBRATION_THETA, np.float32)
+    keys, _, _ = _tendon.trial_draws(0, "reassembly", 1, len(rows))
+    out = _tendon.run_batched(
+        VARIANT, RATE_HZ, params, {"object_span": np.array([OBJECTS[o]["size"] for o, _ in rows])},
+        commands, theta, keys, ("force_true",), progress=progress, desc="bt calibration",
+    )
+    peaks = out["force_true"].max(axis=1)
+    ranges = {}
+    for o in names:
+        f = np.maximum.accumulate(peaks[[j for j, (oo, _) in enumerate(rows) if oo == o]])
+        lo, hi = (float(np.interp(target, f + 1e-6 * np.arange(len(f)), grid)) for target in FORCE_RANGE)
+        lo, hi = (float(np.float32(np.clip(v, *END_POINT_LIMITS))) for v in (lo, hi))
+        ranges[o] = (lo, max(hi, lo + 1e-3))
+    return ranges
+
+
 def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=None, progress: bool = False):
     """Simulates the BT data collection on the Exo-Glove Poly II plant.
 
@@ -154,23 +204,23 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
     References:
       BT paper, Sec. III.B (protocol), Sec. IV.E (dynamic bending), Sec. IV.F (repeatability).
     """
-    import jax
-
     from jaxglove.data.dataset import Trial
     from jaxglove.data.protocols import _tendon
 
     names = _tendon.select_objects(tuple(OBJECTS), objects, "bt")
     base = _tendon.plant_params(VARIANT, plant_overrides, _PROTECTED)
-    repeat_params, repeat_changed = _tendon.perturb(base, jax.random.fold_in(jax.random.key(seed), 1000), REPEAT_PERTURBATION)
+    repeat_params, repeat_changed = _tendon.perturb(base, seed, REPEAT_PERTURBATION)
     n_max = trial_length(quick)
     t = np.arange(n_max) / RATE_HZ
 
+    ranges = calibrate_end_points(base, names, progress=progress)
     plan = [(split, o, COUNTS[split][1 if quick else 0]) for split in ("train", "test", "dynamic", "repeat") for o in names]
     specs = []  # dicts, in dataset order
     for split, obj, n in plan:
         keys, z, u = _tendon.trial_draws(seed, split, list(OBJECTS).index(obj), n)
         for i in range(n):
-            end_point = END_POINT[0] + (END_POINT[1] - END_POINT[0]) * u[i, 0]
+            lo, hi = ranges[obj]
+            end_point = lo + (hi - lo) * u[i, 0]
             ramp_s = RAMP_S[0] + (RAMP_S[1] - RAMP_S[0]) * u[i, 0]
             command, grasp, moving, length = command_profile(end_point, ramp_s, n_max)
             meta = {"size": OBJECTS[obj]["size"], "end_point": float(np.float32(end_point)), "grasp_s": ramp_s + HOLD_S}
@@ -234,7 +284,8 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
         "plant_overrides": {k: float(v) for k, v in (plant_overrides or {}).items()},
         "repeat_plant": repeat_changed,
         "trial_timing_s": {"start_s": START_S, "ramp_s": list(RAMP_S), "hold_s": HOLD_S, "release_s": RELEASE_S, "rest_s": REST_S},
-        "command": {"end_point_m": list(END_POINT), "ext_ratio": EXT_RATIO},
+        "command": {"end_point_range_m": {o: list(r) for o, r in ranges.items()}, "ext_ratio": EXT_RATIO,
+                    "force_range_n": list(FORCE_RANGE)},
         "protocol_notes": (
             "BT (Sec. III.B): 80 Hz; random end-point per trial (peak force about 5-16 N), random sheath "
             "relocation per trial (bending 0-360 deg); train/test 40/10 (quick 8/3) per size S1-S5; dynamic: "

@@ -137,17 +137,13 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
     References:
       SATA paper, Sec. III.B.2 (protocol), Table I (stiffness), Sec. IV.E-F (daily, repeat).
     """
-    import jax
-
     from jaxglove.data.dataset import Trial
     from jaxglove.data.protocols import _tendon
     from jaxglove.plant import drives
 
     names = _tendon.select_objects(tuple(OBJECTS), objects, "sata")
     base = _tendon.plant_params(VARIANT, plant_overrides, _PROTECTED)
-    repeat_params, repeat_changed = _tendon.perturb(
-        base, jax.random.fold_in(jax.random.key(seed), 1000), REPEAT_PERTURBATION
-    )
+    repeat_params, repeat_changed = _tendon.perturb(base, seed, REPEAT_PERTURBATION)
     timing = TIMING[bool(quick)]
     command = np.asarray(drives.sata_grasp_command(RATE_HZ, pull=PULL, ext_release=EXT_RELEASE, **timing))
     n_samples = command.shape[0]
