@@ -36,6 +36,7 @@ References:
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 from typing import Any, Callable, NamedTuple, Sequence
@@ -589,3 +590,343 @@ def tune_gains(spec: LoopSpec, plant_params, est_params, gains0: PIDGains, targe
         z = optax.apply_updates(z, upd)
     g = np.exp(np.asarray(best_z))
     return PIDGains(*(jnp.float32(v) for v in g)), hist
+
+
+# ----------------------------------------------------------------------------------------------------
+# Force-control experiments (host drivers)
+
+#: The papers' cases: (variant, object, target N, hold s, total s).
+CASES = {
+    "sata_o2": ("sata", "O2", 4.0, 8.0, 8.0),
+    "sata_o5": ("sata", "O5", 6.0, 8.0, 8.0),
+    "bt_s3": ("bt", "S3", 8.0, 5.0, 7.0),
+}
+#: Sheath bending held during BT control runs (rad): a quarter turn on each sheath.
+BT_THETA = (math.pi / 2, math.pi / 2)
+
+
+def _as_gains(g) -> PIDGains:
+    return PIDGains(*(jnp.float32(v) for v in g))
+
+
+def gains_dict(g) -> dict:
+    return {"kp": float(g[0]), "ki": float(g[1]), "kd": float(g[2])}
+
+
+class ForceRun(NamedTuple):
+    """A loaded estimator run prepared for the loop (see `load_force_run`)."""
+
+    variant: str
+    model: Any
+    params: Any
+    normalizer: Any
+    window: int
+    inputs: tuple[str, ...]
+
+
+def load_force_run(run_dir) -> ForceRun:
+    """Loads a force-estimator run for the loop and checks that its channels are the loop's.
+
+    Raises:
+      JaxgloveError: not a run, a position (sgpn) run, or inputs other than `INPUTS` of its protocol.
+    """
+    from jaxglove.train import load_run
+
+    model, params, normalizer, config = load_run(run_dir)
+    variant = config.protocol
+    if variant not in INPUTS:
+        raise JaxgloveError(f"{run_dir}: a '{variant}' run cannot close a force loop (need a sata or bt run)")
+    inputs = tuple(config.inputs)
+    if inputs != INPUTS[variant]:
+        raise JaxgloveError(f"{run_dir}: the run's inputs ({', '.join(inputs)}) are not the {variant} loop's "
+                            f"({', '.join(INPUTS[variant])})")
+    if model.targets[0] != "force":
+        raise JaxgloveError(f"{run_dir}: the run's first target is '{model.targets[0]}', not 'force'")
+    window = int(getattr(model.config, "window", 1) or 1)
+    return ForceRun(variant, model, params, normalizer, window, inputs)
+
+
+def force_control(run: ForceRun, obj: str, target: float, hold_s: float, total_s: float | None = None,
+                  gains=None, seed: int = 0, feedbacks: Sequence[str] = ("estimate", "true"),
+                  theta=None) -> dict:
+    """Runs one force-control case with each feedback; returns metrics and the traces.
+
+    Args:
+      run: `load_force_run`.
+      obj: object (`object_params`).
+      target: target force (N), a step from t = 0.
+      hold_s: step length (s); the target is 0 (release) after it.
+      total_s: run length (s, default ``hold_s``).
+      gains: ``(kp, ki, kd)`` (default `HAND_GAINS` of the variant).
+      seed: sensor noise.
+      feedbacks: loops to run (``estimate``, ``true``, ``sensor``).
+      theta: ``[2]`` sheath bending (rad); default 0 (SATA) or `BT_THETA`.
+
+    Returns:
+      ``{"metrics": {feedback: control_metrics}, "traces": {feedback: {name: [S] numpy}}, ...}``.
+    """
+    from jaxglove.plant import glove
+
+    variant = run.variant
+    gains = HAND_GAINS[variant] if gains is None else tuple(gains)
+    rate = glove.make_model(variant).rate_hz
+    tgt = step_target(target, hold_s, rate, hold_s, total_s)
+    th = jnp.asarray((0.0, 0.0) if variant == "sata" and theta is None else (BT_THETA if theta is None else theta),
+                     jnp.float32)
+    pp = object_params(variant, obj)
+    res = {"variant": variant, "object": obj, "target": target, "hold_s": hold_s,
+           "total_s": float(tgt.shape[0] / rate), "rate_hz": rate, "gains": gains_dict(gains),
+           "theta": [float(v) for v in th], "metrics": {}, "traces": {}}
+    for fb in feedbacks:
+        spec = LoopSpec(variant, run.model.predict, run.normalizer, run.window, feedback=fb, pid=PID_CONFIGS[variant])
+        fn = _loop_fn(spec)
+        out = jax.tree.map(np.asarray, fn(pp, run.params, _as_gains(gains), tgt, th, jax.random.key(seed)))
+        res["metrics"][fb] = control_metrics(out)
+        res["traces"][fb] = out
+    return res
+
+
+_LOOPS: dict = {}
+
+
+def _loop_fn(spec: LoopSpec) -> Callable:
+    key = (spec.variant, id(spec.predict), id(spec.normalizer), spec.window, spec.feedback, spec.pid)
+    if key not in _LOOPS:
+        _LOOPS[key] = make_closed_loop(spec)
+    return _LOOPS[key]
+
+
+def plot_control(res: dict, path: str | Path, title: str | None = None) -> Path:
+    """Force vs time (target, estimate, true force; estimated and true feedback) and the command.
+
+    Impure (writes an image; matplotlib's Agg backend).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True, gridspec_kw={"height_ratios": [2.2, 1]})
+    tr = res["traces"]
+    base = tr.get("estimate") or next(iter(tr.values()))
+    t = base["time"]
+    ax.plot(t, base["target"], "k--", lw=1.2, label="target")
+    colors = {"estimate": "tab:blue", "true": "tab:green", "sensor": "tab:purple"}
+    for fb, out in tr.items():
+        m = res["metrics"][fb]
+        lab = f"{fb} feedback: true force (t90 {_fmt(m['t90_s'], 2)} s, MAPE {_fmt(m['mape'], 1)} %)"
+        ax.plot(t, out["force_true"], color=colors.get(fb, None), lw=1.6, label=lab)
+        if fb == "estimate":
+            ax.plot(t, out["estimate"], color="tab:orange", lw=1.0, alpha=0.9, label="estimate (in the loop)")
+        ax2.plot(t, 1e3 * out["command"], color=colors.get(fb, None), lw=1.2, label=f"{fb} feedback")
+    ax.set_ylabel("fingertip force (N)")
+    ax.legend(loc="lower right", fontsize=8)
+    ax.grid(alpha=0.3)
+    ax2.set_ylabel("flexion command (mm)")
+    ax2.set_xlabel("time (s)")
+    ax2.grid(alpha=0.3)
+    ax2.legend(loc="lower right", fontsize=8)
+    g = res["gains"]
+    ax.set_title(title or f"{res['variant']} {res['object']}: {res['target']:g} N step; PID kp {g['kp']:.3g} m/N, "
+                 f"ki {g['ki']:.3g} m/(N s), kd {g['kd']:.3g} m s/N", fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _fmt(v, nd):
+    return "-" if v is None else f"{v:.{nd}f}"
+
+
+# ----------------------------------------------------------------------------------------------------
+# SGPN position control
+
+FINGERS = ("thumb", "index", "middle", "ring", "pinky")
+PSI = 6894.757293168361
+PRESSURE_MAX = 13.0 * PSI  # 89.63 kPa
+
+
+def tip_columns(targets: Sequence[str], fingers: Sequence[str] = FINGERS) -> np.ndarray:
+    """``[len(fingers), 3]`` columns of each finger's tip (x, y, z) among a model's targets."""
+    try:
+        return np.array([[list(targets).index(f"{f}_tip_{c}") for c in "xyz"] for f in fingers])
+    except ValueError:
+        raise JaxgloveError("the run does not estimate fingertip positions (<finger>_tip_x/y/z)") from None
+
+
+def solve_pressures(predict: Callable, params, normalizer, targets: jax.Array, columns: np.ndarray,
+                    mask: jax.Array | None = None, steps: int = 300, learning_rate: float = 0.1,
+                    z0: jax.Array | None = None, p_max: float = PRESSURE_MAX) -> tuple[jax.Array, jax.Array]:
+    """Pressures whose SGPN-estimated fingertip positions match the targets (gradient, Adam).
+
+    ``p = p_max sigmoid(z)`` keeps every pressure in ``(0, p_max)`` (0-13 psi); the loss is the sum of
+    squared fingertip position errors (mm^2) of the fingers in ``mask``; ``steps`` Adam steps on ``z``
+    in one jitted ``lax.scan``.
+
+    Args:
+      predict: the SGPN's ``predict(params, x [1, 5]) -> y [78]`` (normalised in and out).
+      params: its parameters.
+      normalizer: the run's normalisation (pressures in Pa, positions in m).
+      targets: ``[5, 3]`` target fingertip positions (m, palm frame), `FINGERS` order.
+      columns: ``[5, 3]`` `tip_columns` of the model's targets.
+      mask: ``[5]`` 1 for fingers with a target (default all).
+      steps, learning_rate: Adam.
+      z0: ``[5]`` starting logits (default 0: half of ``p_max``).
+      p_max: upper pressure bound (Pa).
+
+    Returns:
+      ``(pressures [5] Pa, estimated tips [5, 3] m)``.
+
+    References:
+      The SGPN paper (position estimation from pressures for the glove's position control).
+    """
+    import optax
+
+    cols = jnp.asarray(columns)
+    mask = jnp.ones(cols.shape[0]) if mask is None else jnp.asarray(mask, jnp.float32)
+    targets = jnp.asarray(targets, jnp.float32)
+
+    def tips_of(z):
+        p = p_max * jax.nn.sigmoid(z)
+        y = normalizer.y_inverse(predict(params, normalizer.x(p)[None, :]))
+        return p, y[cols]
+
+    def loss(z):
+        _, tips = tips_of(z)
+        return jnp.sum(mask[:, None] * (1e3 * (tips - targets)) ** 2)
+
+    tx = optax.adam(learning_rate)
+
+    @jax.jit
+    def run(z):
+        def body(carry, _):
+            z, opt = carry
+            g = jax.grad(loss)(z)
+            upd, opt = tx.update(g, opt, z)
+            return (optax.apply_updates(z, upd), opt), None
+
+        (z, _), _ = jax.lax.scan(body, (z, tx.init(z)), None, length=steps)
+        return tips_of(z)
+
+    z0 = jnp.zeros(cols.shape[0], jnp.float32) if z0 is None else jnp.asarray(z0, jnp.float32)
+    return run(z0)
+
+
+def read_positions(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Reads target fingertip positions from a CSV or JSON file (metres, palm frame).
+
+    CSV: a header ``finger,x,y,z`` and one row per finger (``thumb``, ``index``, ``middle``, ``ring``,
+    ``pinky``; any subset). JSON: ``{"thumb": [x, y, z], ...}`` (any subset), or
+    ``{"positions": {...}}``.
+
+    Returns:
+      ``(targets [5, 3], mask [5])`` in `FINGERS` order (0 / unused rows where a finger has no target).
+
+    Raises:
+      JaxgloveError: missing or malformed file (naming the row or key), unknown finger, no finger.
+    """
+    import csv
+
+    path = Path(path)
+    if not path.is_file():
+        raise JaxgloveError(f"{path}: no such positions file")
+    rows: dict[str, list] = {}
+    try:
+        if path.suffix.lower() == ".json":
+            data = json.loads(path.read_text())
+            data = data.get("positions", data) if isinstance(data, dict) else data
+            if not isinstance(data, dict):
+                raise JaxgloveError(f"{path}: expected a JSON object finger -> [x, y, z]")
+            rows = {str(k): v for k, v in data.items()}
+        else:
+            with open(path, newline="") as f:
+                reader = csv.DictReader(f)
+                if reader.fieldnames is None or [c.strip() for c in reader.fieldnames] != ["finger", "x", "y", "z"]:
+                    raise JaxgloveError(f"{path}: the header must be 'finger,x,y,z'")
+                for i, r in enumerate(reader, start=2):
+                    rows[r["finger"].strip()] = [r["x"], r["y"], r["z"]]
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise JaxgloveError(f"{path}: unreadable positions file ({err})") from None
+    targets = np.zeros((5, 3))
+    mask = np.zeros(5)
+    for name, xyz in rows.items():
+        if name not in FINGERS:
+            raise JaxgloveError(f"{path}: unknown finger '{name}' (fingers: {', '.join(FINGERS)})")
+        try:
+            v = np.asarray([float(c) for c in xyz], np.float64)
+        except (TypeError, ValueError):
+            raise JaxgloveError(f"{path}: finger '{name}': x, y, z must be numbers (m)") from None
+        if v.shape != (3,) or not np.all(np.isfinite(v)):
+            raise JaxgloveError(f"{path}: finger '{name}': expected three finite numbers (m)")
+        targets[FINGERS.index(name)] = v
+        mask[FINGERS.index(name)] = 1.0
+    if not mask.any():
+        raise JaxgloveError(f"{path}: no finger positions")
+    return targets, mask
+
+
+def positions_from_trial(dataset, trial: int | None = None, sample: int | None = None) -> tuple[np.ndarray, int, int]:
+    """Target fingertip positions ``[5, 3]`` from a test trial of SGPN data (default: the first test
+    trial, at its sample of highest mean pressure). Returns ``(targets, trial, sample)``."""
+    ids = dataset.trial_indices("test")
+    if trial is None:
+        if len(ids) == 0:
+            raise JaxgloveError("the dataset has no test trials")
+        trial = int(ids[0])
+    if not 0 <= trial < dataset.num_trials:
+        raise JaxgloveError(f"trial {trial} is not in the dataset (0..{dataset.num_trials - 1})")
+    sl = dataset.trial_slice(trial)
+    x = dataset.x[sl]
+    if sample is None:
+        sample = int(np.argmax(x.mean(axis=1)))
+    if not 0 <= sample < x.shape[0]:
+        raise JaxgloveError(f"sample {sample} is not in trial {trial} (0..{x.shape[0] - 1})")
+    cols = tip_columns(dataset.target_names)
+    return np.asarray(dataset.y[sl][sample][cols], np.float64), trial, sample
+
+
+def position_control(run_dir, targets: np.ndarray, mask: np.ndarray | None = None, hold_s: float = 3.0,
+                     seed: int = 0, steps: int = 300) -> dict:
+    """SGPN position control: solve the pressures, apply them open loop to the pneumatic glove.
+
+    The pressures from `solve_pressures` are held for ``hold_s`` on `jaxglove.plant.pneumatic.simulate`
+    (after its settling at zero pressure); the reached fingertip positions are the mean of the
+    noise-free positions over the last 0.5 s.
+
+    Returns:
+      A JSON-ready dict: ``pressures_pa``, ``pressures_psi``, per finger ``target``, ``estimated``
+      (SGPN at the solved pressures), ``reached`` (m) and ``error_mm`` (|reached - target|) and
+      ``model_error_mm`` (|estimated - target|, the solver's residual); ``mean_error_mm``.
+    """
+    from jaxglove.plant import pneumatic
+    from jaxglove.train import load_run
+
+    model, params, normalizer, config = load_run(run_dir)
+    if config.protocol != "sgpn":
+        raise JaxgloveError(f"{run_dir}: position control needs an sgpn run, this is a '{config.protocol}' run")
+    if tuple(config.inputs) != tuple(f"p_{f}" for f in FINGERS):
+        raise JaxgloveError(f"{run_dir}: the run's inputs are not the five pressures")
+    cols = tip_columns(model.targets)
+    mask = np.ones(5) if mask is None else np.asarray(mask, np.float64)
+    p, est = solve_pressures(model.predict, params, normalizer, targets, cols, mask, steps=steps)
+    p = np.asarray(p, np.float64)
+    n = int(round(hold_s * pneumatic.RATE_HZ))
+    cmd = np.broadcast_to(p.astype(np.float32), (n, 5))
+    out = pneumatic.simulate_jit(pneumatic.default_params(), cmd, jax.random.key(seed))
+    pos = np.asarray(out["positions_clean"], np.float64)
+    last = max(1, int(round(0.5 * pneumatic.RATE_HZ)))
+    reached = pos[-last:].mean(axis=0)[cols]
+    est = np.asarray(est, np.float64)
+    fingers = {}
+    for i, f in enumerate(FINGERS):
+        if not mask[i]:
+            continue
+        fingers[f] = {"target": targets[i].tolist(), "estimated": est[i].tolist(), "reached": reached[i].tolist(),
+                      "error_mm": float(1e3 * np.linalg.norm(reached[i] - targets[i])),
+                      "model_error_mm": float(1e3 * np.linalg.norm(est[i] - targets[i]))}
+    errs = [v["error_mm"] for v in fingers.values()]
+    return {"pressures_pa": p.tolist(), "pressures_psi": (p / PSI).tolist(), "fingers": fingers,
+            "mean_error_mm": float(np.mean(errs)), "max_error_mm": float(np.max(errs)), "hold_s": hold_s}
