@@ -58,7 +58,7 @@ def test_ported_lstm_equals_torch(trained):
     full = from_torch_lstm_model(trained.state_dict(), lstm="lstm", head="fc")
     out = jax.jit(jax.vmap(model.apply, (None, 0)))(full, x.numpy())
     np.testing.assert_allclose(out, force.numpy(), rtol=1e-5, atol=1e-5, err_msg="force head")
-    assert jax.tree.structure(full) == jax.tree.structure(model.init(jax.random.key(0)))
+    assert jax.tree.structure(full) == jax.tree.structure(jax.eval_shape(model.init, jax.random.key(0)))
 
 
 def test_round_trip_and_load_state_dict(trained):

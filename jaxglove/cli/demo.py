@@ -8,15 +8,15 @@ _MODELS = ("lstm", "lstm_stiffness", "sata_lstm", "fc", "lr", "rf", "bt_lstm", "
 
 # --quick: small sizes, for tests and a first look.
 _QUICK = {
-    "lstm": dict(window=6, hidden_size=8),
-    "lstm_stiffness": dict(window=6, hidden_size=8, stiffness_hidden_size=8),
-    "sata_lstm": dict(window=6, hidden_size=8, stiffness_hidden_size=8),
-    "fc": dict(window=6, hidden_sizes=(8, 8)),
-    "lr": dict(window=6),
-    "rf": dict(window=6, n_estimators=5),
-    "bt_lstm": dict(window=6, hidden_size=8),
-    "lstm_boa": dict(window=6, hidden_size=8),
-    "sgpn": dict(hidden_size=8),
+    "lstm": dict(window=4, hidden_size=4, num_layers=1),
+    "lstm_stiffness": dict(window=4, hidden_size=4, num_layers=1, stiffness_hidden_size=4, stiffness_num_layers=1),
+    "sata_lstm": dict(window=4, hidden_size=4, num_layers=1, stiffness_hidden_size=4, stiffness_num_layers=1),
+    "fc": dict(window=4, hidden_sizes=(4, 4)),
+    "lr": dict(window=4),
+    "rf": dict(window=4, n_estimators=5),
+    "bt_lstm": dict(window=4, hidden_size=4, num_layers=1),
+    "lstm_boa": dict(window=4, hidden_size=4, num_layers=1),
+    "sgpn": dict(hidden_size=4, num_layers=2),
 }
 
 

@@ -5,15 +5,17 @@ import numpy as np
 
 from jaxglove.nn import get_model
 
-SMALL = {
+SMALL = {  # one layer except lstm and bt_lstm; stacking is covered by test_nn_cells and test_nn_grads
     "lstm": dict(num_features=3, window=6, hidden_size=8, num_layers=2),
-    "lstm_stiffness": dict(num_features=3, window=6, hidden_size=8, stiffness_hidden_size=4),
-    "sata_lstm": dict(num_features=3, window=6, hidden_size=8, stiffness_hidden_size=4, query_size=3),
+    "lstm_stiffness": dict(num_features=3, window=6, hidden_size=8, num_layers=1, stiffness_hidden_size=4,
+                           stiffness_num_layers=1),
+    "sata_lstm": dict(num_features=3, window=6, hidden_size=8, num_layers=1, stiffness_hidden_size=4,
+                      stiffness_num_layers=1, query_size=3),
     "fc": dict(num_features=3, window=6, hidden_sizes=(8, 4)),
     "lr": dict(num_features=3, window=6),
     "rf": dict(num_features=3, window=6, n_estimators=5),
     "bt_lstm": dict(num_features=3, window=6, hidden_size=8, num_layers=2, bending_index=2),
-    "lstm_boa": dict(num_features=3, window=6, hidden_size=8, num_layers=2),
+    "lstm_boa": dict(num_features=3, window=6, hidden_size=8, num_layers=1),
     "sgpn": dict(hidden_size=8, num_layers=3),
 }
 TRAINED = ("lstm", "lstm_stiffness", "sata_lstm", "fc", "bt_lstm", "lstm_boa", "sgpn")

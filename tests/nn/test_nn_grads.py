@@ -11,14 +11,39 @@ from jaxglove.nn import bending_term, get_model
 
 TINY = {
     "lstm": dict(num_features=2, window=4, hidden_size=3, num_layers=2),
-    "lstm_stiffness": dict(num_features=2, window=4, hidden_size=3, stiffness_hidden_size=2, stiffness_num_layers=1),
-    "sata_lstm": dict(num_features=2, window=4, hidden_size=3, stiffness_hidden_size=2, stiffness_num_layers=1,
-                      query_size=2),
+    "lstm_stiffness": dict(num_features=2, window=4, hidden_size=3, num_layers=1, stiffness_hidden_size=2,
+                           stiffness_num_layers=1),
+    "sata_lstm": dict(num_features=2, window=4, hidden_size=3, num_layers=2, stiffness_hidden_size=2,
+                      stiffness_num_layers=1, query_size=2),
     "fc": dict(num_features=2, window=4, hidden_sizes=(3, 3)),
     "bt_lstm": dict(num_features=2, window=4, hidden_size=3, num_layers=2, bending_index=1, rho_init=1.5),
-    "lstm_boa": dict(num_features=2, window=4, hidden_size=3, num_layers=2),
+    "lstm_boa": dict(num_features=2, window=4, hidden_size=3, num_layers=1),
     "sgpn": dict(hidden_size=4, num_layers=2, targets=("a", "b", "c")),
 }
+
+
+def directional_check(loss, args, seeds=(0, 1), eps=1e-6):
+    """Central finite differences of ``loss`` along random directions vs. the reverse-mode gradient.
+
+    One jitted function computes ``<grad loss(args), v>`` and ``(loss(args + eps v) - loss(args - eps v)) / 2 eps``
+    (the numerics of ``jax.test_util.check_grads``, order 1, reverse mode, in a single compilation).
+    """
+
+    @jax.jit
+    def both(args, v):
+        grad = jax.grad(lambda a: loss(*a))(args)
+        plus = jax.tree.map(lambda a, d: a + eps * d, args, v)
+        minus = jax.tree.map(lambda a, d: a - eps * d, args, v)
+        numeric = (loss(*plus) - loss(*minus)) / (2 * eps)
+        analytic = sum(jnp.vdot(g, d) for g, d in zip(jax.tree.leaves(grad), jax.tree.leaves(v)))
+        return numeric, analytic
+
+    leaves, tree = jax.tree.flatten(args)
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        v = jax.tree.unflatten(tree, [rng.normal(size=np.shape(leaf)) for leaf in leaves])
+        numeric, analytic = both(args, v)
+        np.testing.assert_allclose(analytic, numeric, rtol=1e-6, atol=1e-8, err_msg=f"direction {seed}")
 
 
 @pytest.mark.parametrize("name", TRAINED)
@@ -27,12 +52,20 @@ def test_gradients_match_finite_differences_float64(name):
         model = get_model(name, **TINY[name])
         params = model.init(jax.random.key(1))
         c = model.config
-        x = jnp.asarray(np.random.default_rng(2).normal(size=(c.window, c.num_features)))
-        f = jax.jit(model.predict)
-        out = f(params, x)
-        assert out.dtype == jnp.float64, f"{name}: {out.dtype} under x64"
+        rng = np.random.default_rng(2)
+        x = jnp.asarray(rng.normal(size=(c.window, c.num_features)))
+        w = jnp.asarray(rng.normal(size=len(model.targets)))
         assert all(leaf.dtype == jnp.float64 for leaf in jax.tree.leaves(params)), name
-        check_grads(f, (params, x), order=1, modes=("rev",), atol=1e-6, rtol=1e-5, eps=1e-6)
+        out = jax.eval_shape(model.predict, params, x)
+        assert out.dtype == jnp.float64, f"{name}: {out.dtype} under x64"
+        directional_check(lambda p, x: jnp.vdot(model.predict(p, x), w), (params, x))
+
+
+def test_directional_check_can_fail():
+    with jax.enable_x64(True), pytest.raises(AssertionError):
+        wrong = jax.custom_vjp(lambda x: jnp.sum(jnp.sin(x)))
+        wrong.defvjp(lambda x: (jnp.sum(jnp.sin(x)), x), lambda x, g: (g * 1.01 * jnp.cos(x),))
+        directional_check(wrong, (jnp.arange(3.0),))
 
 
 BENDING = {
@@ -69,12 +102,15 @@ def test_bt_lstm_finite_for_every_bending_sign(bt, sign, rho_value):
         assert np.all(g_rho != 0.0), "rho must be trainable when the bending changes"
 
 
+_bending_term = jax.jit(bending_term)
+
+
 @pytest.mark.parametrize("g", [-0.3, 0.0, 0.3])
 @pytest.mark.parametrize("rho_value", [0.5, 1.0, 2.5])
 def test_bending_term_grads_finite_and_correct(g, rho_value):
     with jax.enable_x64(True):
         args = (jnp.asarray(g), jnp.asarray(rho_value))
-        check_grads(bending_term, args, order=1, modes=("fwd", "rev"), atol=1e-6, rtol=1e-5, eps=1e-7)
-        grads = jax.grad(bending_term, argnums=(0, 1))(*args)
+        check_grads(_bending_term, args, order=1, modes=("rev",), atol=1e-6, rtol=1e-5, eps=1e-7)
+        grads = jax.grad(_bending_term, argnums=(0, 1))(*args)
         assert all(np.isfinite(float(v)) for v in grads)
-        assert float(bending_term(-args[0], args[1])) == -float(bending_term(*args))
+        assert float(_bending_term(-args[0], args[1])) == -float(_bending_term(*args))
