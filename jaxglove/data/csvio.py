@@ -56,6 +56,7 @@ DEFAULT_SPLIT = "train"
 STEP_TOLERANCE = 0.5  # every step: catches dropped or doubled samples, tolerates jitter
 RATE_TOLERANCE = 0.02  # each trial's mean interval: catches a wrong --rate
 
+_BLOCK = 65536  # rows parsed at a time
 _F32_FORMAT = "%.9g"  # 9 significant digits round-trip every float32 exactly
 
 
@@ -186,8 +187,11 @@ def _read_file(
     required: Sequence[str],
     mapping: Mapping[str, str],
     ignore: Iterable[str],
-) -> tuple[dict[str, list[str]], np.ndarray]:
-    """Reads one file: canonical column -> its cells, and each data row's line number (header = 1)."""
+    numeric: Iterable[str],
+) -> tuple[dict, np.ndarray]:
+    """Reads one file: canonical column -> its cells (float64 array for ``numeric`` columns, else a
+    list of str), and each data row's line number (header = 1)."""
+    numeric = set(numeric)
     name = str(path)
     ignore = set(ignore)
     try:
@@ -230,9 +234,23 @@ def _read_file(
                     f"{name}: row {header_line}, column '{missing[0]}': missing column"
                     + (f" (also missing: {', '.join(missing[1:])})" if len(missing) > 1 else "")
                 )
-            cells: dict[str, list[str]] = {c: [] for c in seen}
+            cells: dict[str, list] = {c: [] for c in seen}
             keep = [(j, c) for j, c in enumerate(cols) if c is not None]
             lines: list[int] = []
+            flushed = 0
+
+            def flush():
+                # Parse the pending numeric cells into float64 blocks (bounded memory for big logs).
+                nonlocal flushed
+                block_lines = np.array(lines[flushed:], np.int64)
+                for c in seen:
+                    if c in numeric and len(cells[c]) and isinstance(cells[c][-1], str):
+                        k = len(cells[c]) - (len(lines) - flushed)
+                        arr = _parse_numeric(name, c, cells[c][k:], block_lines)
+                        del cells[c][k:]
+                        cells[c].append(arr)
+                flushed = len(lines)
+
             for row in reader:
                 if not row or not any(c.strip() for c in row):
                     continue  # blank lines (e.g. a trailing newline)
@@ -243,12 +261,19 @@ def _read_file(
                 for j, c in keep:
                     cells[c].append(row[j])
                 lines.append(reader.line_num)
+                if len(lines) - flushed >= _BLOCK:
+                    flush()
+            if len(lines) > flushed:
+                flush()
         except csv.Error as err:
             raise JaxgloveError(f"{name}: row {reader.line_num}: malformed CSV: {err}") from None
         except UnicodeDecodeError:
             raise JaxgloveError(f"{name}: not a UTF-8 text file") from None
     if not lines:
         raise JaxgloveError(f"{name}: empty file (a header but no data rows)")
+    for c in seen:
+        if c in numeric:
+            cells[c] = np.concatenate(cells[c])
     return cells, np.array(lines, np.int64)
 
 
@@ -297,7 +322,7 @@ def import_csv(
     for p in paths:
         path = Path(p)
         name = str(path)
-        cells, lines = _read_file(path, allowed, required, mapping, ignore)
+        cells, lines = _read_file(path, allowed, required, mapping, ignore, ("time",) + channels)
         n = len(cells["trial"])
         labels = [c.strip() for c in cells["trial"]]
         for i, lab in enumerate(labels):
@@ -305,8 +330,8 @@ def import_csv(
                 raise JaxgloveError(f"{name}: row {lines[i]}, column 'trial': empty cell")
         objects = [c.strip() for c in cells["object"]] if "object" in cells else [path.stem] * n
         splits = [c.strip() or DEFAULT_SPLIT for c in cells["split"]] if "split" in cells else [DEFAULT_SPLIT] * n
-        t_all = _parse_numeric(name, "time", cells["time"], lines)
-        vals = {c: _parse_numeric(name, c, cells[c], lines) for c in channels}
+        t_all = cells["time"]
+        vals = {c: cells[c] for c in channels}
 
         # Contiguous runs of one trial label.
         starts = [0] + [i for i in range(1, n) if labels[i] != labels[i - 1]]

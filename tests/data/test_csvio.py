@@ -250,3 +250,16 @@ def test_info_summarises(sata_small, tmp_path, capsys):
     assert main(["data", "info", str(d)]) == 0
     out = capsys.readouterr().out
     assert "sata, 3 trials" in out and "letter_cup" in out and "flex_tension" in out
+
+
+def test_parsing_in_blocks_keeps_rows_and_errors(sata_small, tmp_path, monkeypatch):
+    monkeypatch.setattr(csvio, "_BLOCK", 7)  # many blocks, the last one partial
+    f = _export(sata_small, tmp_path)
+    back = csvio.import_csv([f], "sata")
+    np.testing.assert_array_equal(back.x, sata_small.x)
+    np.testing.assert_array_equal(back.time, sata_small.time)
+    lines = _set_cell(_lines(f), 100, "d_current", "x1")
+    g = tmp_path / "g.csv"
+    g.write_text("\n".join(lines) + "\n")
+    with pytest.raises(JaxgloveError, match=r"row 100, column 'd_current': not a number: 'x1'"):
+        csvio.import_csv([g], "sata")

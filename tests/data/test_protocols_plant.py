@@ -66,3 +66,15 @@ def test_bt_signals_span_the_papers_ranges():
     assert 3.0 < peaks.min() and peaks.max() < 20.0, peaks
     assert peaks.max() - peaks.min() > 4.0, peaks
     assert np.isfinite(ds.x).all()
+
+
+def test_csv_round_trip_of_a_simulated_dataset(sata_real, tmp_path):
+    from jaxglove.data import csvio
+
+    f = csvio.export_csv(sata_real, tmp_path / "sata.csv")
+    back = csvio.import_csv([f], "sata")
+    for k in ("x", "y", "time", "offsets"):
+        np.testing.assert_array_equal(getattr(back, k), getattr(sata_real, k), err_msg=k)
+    assert [(t.object, t.split, t.meta["stiffness"]) for t in back.trials] == [
+        (t.object, t.split, t.meta["stiffness"]) for t in sata_real.trials
+    ]

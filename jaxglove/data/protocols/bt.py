@@ -209,7 +209,7 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
 
     names = _tendon.select_objects(tuple(OBJECTS), objects, "bt")
     base = _tendon.plant_params(VARIANT, plant_overrides, _PROTECTED)
-    repeat_params, repeat_changed = _tendon.perturb(base, seed, REPEAT_PERTURBATION)
+    _, repeat_changed = _tendon.perturb(base, seed, REPEAT_PERTURBATION)
     n_max = trial_length(quick)
     t = np.arange(n_max) / RATE_HZ
 
@@ -243,25 +243,28 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
                      length=length, theta=np.stack([flex_th, ext_th], axis=1).astype(np.float32), meta=meta)
             )
 
-    results: dict[int, dict] = {}
-    for reassembled in (False, True):
-        ids = [j for j, s in enumerate(specs) if (s["split"] == "repeat") == reassembled]
-        if not ids:
-            continue
-        out = _tendon.run_batched(
-            VARIANT,
-            RATE_HZ,
-            repeat_params if reassembled else base,
-            {"object_span": np.array([OBJECTS[specs[j]["obj"]]["size"] for j in ids])},
-            np.stack([specs[j]["command"] for j in ids]),
-            np.stack([specs[j]["theta"] for j in ids]),
-            np.stack([specs[j]["key"] for j in ids]),
-            _OUTPUTS,
-            progress=progress,
-            desc="bt repeat" if reassembled else "bt",
-        )
-        for row, j in enumerate(ids):
-            results[j] = {c: out[c][row] for c in _OUTPUTS}
+    # One batched run: the reassembled system of ``repeat`` enters as per-trial parameter values.
+    flags = [sp["split"] == "repeat" for sp in specs]
+    per_trial = {
+        "object_span": np.array([OBJECTS[sp["obj"]]["size"] for sp in specs]),
+        **{
+            name: np.array([repeat_changed[name] if f else float(np.asarray(getattr(base, name))) for f in flags])
+            for name in repeat_changed
+        },
+    }
+    out = _tendon.run_batched(
+        VARIANT,
+        RATE_HZ,
+        base,
+        per_trial,
+        np.stack([sp["command"] for sp in specs]),
+        np.stack([sp["theta"] for sp in specs]),
+        np.stack([sp["key"] for sp in specs]),
+        _OUTPUTS,
+        progress=progress,
+        desc="bt",
+    )
+    results = {j: {c: out[c][j] for c in _OUTPUTS} for j in range(len(specs))}
 
     pieces = []
     for j, s in enumerate(specs):

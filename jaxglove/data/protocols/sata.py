@@ -143,7 +143,7 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
 
     names = _tendon.select_objects(tuple(OBJECTS), objects, "sata")
     base = _tendon.plant_params(VARIANT, plant_overrides, _PROTECTED)
-    repeat_params, repeat_changed = _tendon.perturb(base, seed, REPEAT_PERTURBATION)
+    _, repeat_changed = _tendon.perturb(base, seed, REPEAT_PERTURBATION)
     timing = TIMING[bool(quick)]
     command = np.asarray(drives.sata_grasp_command(RATE_HZ, pull=PULL, ext_release=EXT_RELEASE, **timing))
     n_samples = command.shape[0]
@@ -160,28 +160,33 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
         for i in range(n):
             groups[split == "repeat"].append((split, obj, i, keys[i], float(np.float32(k[i])), float(np.float32(span[i])), info))
 
+    # One batched run: the reassembled system of ``repeat`` enters as per-trial parameter values.
+    trials = groups[False] + groups[True]
+    b = len(trials)
+    flags = [t[0] == "repeat" for t in trials]
+    per_trial = {
+        "object_stiffness": np.array([t[4] for t in trials]),
+        "object_span": np.array([t[5] for t in trials]),
+        **{
+            name: np.array([repeat_changed[name] if f else float(np.asarray(getattr(base, name))) for f in flags])
+            for name in repeat_changed
+        },
+    }
+    out = _tendon.run_batched(
+        VARIANT,
+        RATE_HZ,
+        base,
+        per_trial,
+        np.broadcast_to(command, (b,) + command.shape),
+        np.zeros((b, n_samples, 2), np.float32),
+        np.stack([t[3] for t in trials]),
+        _OUTPUTS,
+        progress=progress,
+        desc="sata",
+    )
     results = {}
-    for reassembled, trials in groups.items():
-        if not trials:
-            continue
-        b = len(trials)
-        out = _tendon.run_batched(
-            VARIANT,
-            RATE_HZ,
-            repeat_params if reassembled else base,
-            {
-                "object_stiffness": np.array([t[4] for t in trials]),
-                "object_span": np.array([t[5] for t in trials]),
-            },
-            np.broadcast_to(command, (b,) + command.shape),
-            np.zeros((b, n_samples, 2), np.float32),
-            np.stack([t[3] for t in trials]),
-            _OUTPUTS,
-            progress=progress,
-            desc="sata repeat" if reassembled else "sata",
-        )
-        for j, t in enumerate(trials):
-            results[(t[0], t[1], t[2])] = (t, {c: out[c][j] for c in _OUTPUTS})
+    for j, t in enumerate(trials):
+        results[(t[0], t[1], t[2])] = (t, {c: out[c][j] for c in _OUTPUTS})
 
     for split, obj, n in plan:
         for i in range(n):
