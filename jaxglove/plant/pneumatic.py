@@ -387,13 +387,40 @@ def init_state(params: PneumaticParams, wander: jax.Array | None = None) -> Pneu
     return PneumaticState(data=d0.replace(qpos=qpos), pressure=jnp.zeros(5, d0.qpos.dtype), wander=wander)
 
 
+def _advance(
+    params: PneumaticParams, state: PneumaticState, pressure_cmd: jax.Array, wander_noise: jax.Array
+) -> tuple[PneumaticState, jax.Array]:
+    """``step``, also returning the Leap points ``[26, 3]`` of ``state`` (from the first substep's
+    forward kinematics, so that a rollout needs no extra kinematics pass)."""
+    st = _static()
+    dtype = state.pressure.dtype
+    h = st.model.opt.timestep
+    model = _model(params, state.wander)
+
+    def substep(carry, _):
+        data, p = carry
+        tau = jnp.where(pressure_cmd > p, params.tau_inflate, params.tau_deflate)
+        p = p + (1.0 - jnp.exp(-h / tau)) * (pressure_cmd - p)
+        data = data.replace(qfrc_applied=joint_torques(params, data.qpos, p).astype(data.qpos.dtype))
+        data = mjx.step(model, data)  # site_xpos: forward kinematics of the qpos before this substep
+        return (data, p), data.site_xpos[st.site_index]
+
+    with jax.named_scope("pneumatic_substeps"):
+        (data, p), points = jax.lax.scan(substep, (state.data, state.pressure), None, length=st.substeps)
+    a = jnp.exp(-1.0 / (RATE_HZ * params.wrist_wander_tau))
+    wander = a * state.wander + params.wrist_wander * jnp.sqrt(1.0 - a**2) * wander_noise
+    return PneumaticState(data=data, pressure=p, wander=wander.astype(dtype)), points[0]
+
+
 def step(
     params: PneumaticParams, state: PneumaticState, pressure_cmd: jax.Array, wander_noise: jax.Array | None = None
 ) -> PneumaticState:
     """Advances the plant by one sample period ``1 / RATE_HZ`` (an inner scan of physics substeps).
 
-    Pressure per substep ``h``: ``p <- p + (1 - exp(-h / tau)) (p_cmd - p)``. Wrist wander per sample
-    (exact Ornstein-Uhlenbeck): ``w <- a w + sigma sqrt(1 - a^2) n``, ``a = exp(-T / tau_w)``.
+    Per substep ``h`` (``assets/hand_pneumatic.xml`` timestep, 5 ms): pressure
+    ``p <- p + (1 - exp(-h / tau)) (p_cmd - p)``, joint torques ``joint_torques(params, q, p)`` into
+    ``qfrc_applied``, then ``mjx.step`` (Euler, damping implicit). Wrist wander per sample (exact
+    Ornstein-Uhlenbeck): ``w <- a w + sigma sqrt(1 - a^2) n``, ``a = exp(-T / tau_w)``.
 
     Args:
       params: plant parameters.
@@ -404,25 +431,9 @@ def step(
     Returns:
       The state one sample later.
     """
-    st = _static()
-    dtype = state.pressure.dtype
-    h = st.model.opt.timestep
-    wander_noise = jnp.zeros(2, dtype) if wander_noise is None else wander_noise
-    model = _model(params, state.wander)
-
-    def substep(carry, _):
-        data, p = carry
-        tau = jnp.where(pressure_cmd > p, params.tau_inflate, params.tau_deflate)
-        p = p + (1.0 - jnp.exp(-h / tau)) * (pressure_cmd - p)
-        data = data.replace(qfrc_applied=joint_torques(params, data.qpos, p).astype(data.qpos.dtype))
-        data = mjx.step(model, data)
-        return (data, p), None
-
-    with jax.named_scope("pneumatic_substeps"):
-        (data, p), _ = jax.lax.scan(substep, (state.data, state.pressure), None, length=st.substeps)
-    a = jnp.exp(-1.0 / (RATE_HZ * params.wrist_wander_tau))
-    wander = a * state.wander + params.wrist_wander * jnp.sqrt(1.0 - a**2) * wander_noise
-    return PneumaticState(data=data, pressure=p, wander=wander.astype(dtype))
+    if wander_noise is None:
+        wander_noise = jnp.zeros(2, state.pressure.dtype)
+    return _advance(params, state, pressure_cmd, wander_noise)[0]
 
 
 def observe(state: PneumaticState) -> jax.Array:
@@ -467,8 +478,8 @@ def simulate(
 
     def sample(state, inputs):
         c, n = inputs
-        out = (state.pressure, observe(state), state.data.qpos, gravity_vector(params, state.wander))
-        return step(params, state, c, n), out
+        new_state, points = _advance(params, state, c, n)
+        return new_state, (state.pressure, points.reshape(78), state.data.qpos, gravity_vector(params, state.wander))
 
     _, (p_true, pos, qpos, grav) = jax.lax.scan(sample, state, (cmd, noise))
     p_true, pos, qpos, grav = (a[n_settle:] for a in (p_true, pos, qpos, grav))

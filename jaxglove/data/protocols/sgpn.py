@@ -68,7 +68,7 @@ def _grasp(length: int, peak: float, u: np.ndarray) -> tuple[np.ndarray, dict]:
 
     Rest (12-20% of the grasp), ramp up (5-10%; two-stage when ``u[0] < 0.5``: a pre-shape plateau
     of 7% at 40-70% of the peak), hold (25-35%), release ramp (5-10%), rest (at least 10%); finger
-    ``f`` holds ``peak * share_f`` (share 0.85-1) and starts and releases with its own delay of up to
+    ``f`` holds ``peak * share_f`` (share 0.85-1, the largest 1) and starts and releases with its own delay of up to
     4% of the grasp (0.6 s in a 15 s grasp).
     """
     dur = length / RATE_HZ
@@ -81,6 +81,7 @@ def _grasp(length: int, peak: float, u: np.ndarray) -> tuple[np.ndarray, dict]:
     pre_level = 0.4 + 0.3 * u[5]
     pre_hold = dur * 0.07 * two_stage
     share = 0.85 + 0.15 * u[6:11]
+    share = share / share.max()  # the leading finger reaches the peak
     onset = dur * 0.04 * u[11:16]
     release = dur * 0.04 * u[16:21]
     cmd = np.zeros((length, 5))
@@ -122,21 +123,23 @@ def grasp_profiles(seed: int = 0, quick: bool = False) -> list[tuple[str, np.nda
       ``(split, command [S, 5] Pa, per-trial meta)`` per grasp, training grasps first.
     """
     plan = QUICK if quick else FULL
-    key = jax.random.fold_in(jax.random.key(seed), 1)
+    n_all = sum(n for n, _ in plan.values())
+    # One draw for everything (cheap: a single random kernel per mode): lengths, peaks, strata, shape.
+    u_all = np.asarray(jax.random.uniform(jax.random.fold_in(jax.random.key(seed), 1), (n_all, 27)), np.float64)
     out = []
-    for s, (split, (n, total)) in enumerate(plan.items()):
-        k_len, k_peak, k_perm, k_shape = jax.random.split(jax.random.fold_in(key, s), 4)
-        lengths = _lengths(total, n, np.asarray(jax.random.uniform(k_len, (n,)), np.float64))
-        u_peak = np.asarray(jax.random.uniform(k_peak, (n,)), np.float64)
+    row = 0
+    for split, (n, total) in plan.items():
+        u = u_all[row : row + n]
+        row += n
+        lengths = _lengths(total, n, u[:, 0])
         if split == "train":
-            strata = np.asarray(jax.random.permutation(k_perm, n))
-            peaks = 0.35 + 0.65 * (strata + u_peak) / n
+            strata = np.argsort(u[:, 2], kind="stable")  # a random permutation of 0..n-1
+            peaks = 0.35 + 0.65 * (strata + u[:, 1]) / n
             peaks[np.argmax(strata)] = 1.0  # the full 13 psi is in the training data
         else:
-            peaks = 0.5 + 0.45 * u_peak
-        u_shape = np.asarray(jax.random.uniform(k_shape, (n, 24)), np.float64)
+            peaks = 0.5 + 0.45 * u[:, 1]
         for i in range(n):
-            cmd, meta = _grasp(int(lengths[i]), float(peaks[i] * PRESSURE_MAX), u_shape[i])
+            cmd, meta = _grasp(int(lengths[i]), float(peaks[i] * PRESSURE_MAX), u[i, 3:])
             out.append((split, cmd, meta))
     return out
 
