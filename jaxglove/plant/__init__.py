@@ -4,6 +4,7 @@ Thin re-export list; implementation in the submodules.
 """
 
 from jaxglove.plant import drives, objects, sensors, tsm  # noqa: F401
+from jaxglove.plant import pneumatic  # noqa: F401  (SGPN pneumatic glove)
 from jaxglove.plant.glove import GloveModel  # noqa: F401
 from jaxglove.plant.glove import GloveParams  # noqa: F401
 from jaxglove.plant.glove import GloveState  # noqa: F401
