@@ -30,7 +30,7 @@ Signal chain of one sample period ``T = 1 / RATE_HZ`` (all SI):
    points with white noise ``position_noise`` (m, per coordinate; about 1.2 mm, the paper's [11]).
 
 Torques of steps 2-3 are applied through ``qfrc_applied``; damping goes through ``dof_damping`` so the
-Euler integrator treats it implicitly. The MJCF has no joint limits and no contacts, hence no
+Euler integrator treats it implicitly (physics substep 5 ms, 10 per sample). The MJCF has no joint limits and no contacts, hence no
 constraint rows: ``mjx.step`` has no solver while-loop and reverse-mode ``jax.grad`` works, as does
 ``jax.jacfwd``. Every physical parameter is a traced array of ``PneumaticParams``.
 
@@ -46,8 +46,6 @@ References:
   0-13 psi at 20 Hz, 78-dimensional Leap Motion positions, errors largest at zero pressure.
   B. Mosadegh et al., "Pneumatic networks for soft robotics that actuate rapidly", Adv. Funct. Mater.
   24 (2014) 2163-2170: the PNBA.
-  A. D. Deshpande et al., "Contribution of passive properties of muscle-tendon units to the
-  metacarpophalangeal joint torque of the index finger", IEEE BioRob 2010: passive joint stiffness.
 """
 
 from __future__ import annotations
@@ -239,8 +237,10 @@ assert tuple(f.name for f in dataclasses.fields(PneumaticParams)) == tuple(PARAM
 def default_params() -> PneumaticParams:
     """The default plant: an adult hand (hand length 0.19 m) in the SGPN glove.
 
-    Gains are set so that 13 psi moves the fingertips by about the paper's Table 2 distances
-    (thumb 34 mm, index 73 mm, middle 70 mm, ring 69 mm, pinky 46 mm).
+    Gains are calibrated so that 13 psi held from rest moves the fingertips by the paper's Table 2
+    distances (thumb 34 mm, index 73 mm, middle 70 mm, ring 69 mm, pinky 46 mm, steady state, no
+    wrist wander). Stiffness and damping magnitudes follow ``/work/shared/PLANT_NOTES.md`` (passive
+    finger joints 0.01-0.5 N m/rad); masses are finger segments plus the glove's share (MJCF).
     """
     return PneumaticParams(**{k: jnp.asarray(v, dtype=jnp.float32) for k, v in _DEFAULTS.items()})
 
@@ -463,6 +463,14 @@ def simulate(
       ``positions`` ``[S, 78]`` Leap Motion positions (m, palm frame, with sensor noise; the thumb's
       metacarpal and proximal points carry the same reading); ``positions_clean`` ``[S, 78]``
       noise-free; ``qpos`` ``[S, 15]`` joint angles (rad); ``gravity`` ``[S, 3]`` (m/s^2, palm frame).
+
+    Examples:
+      >>> import jax, jax.numpy as jnp
+      >>> from jaxglove.plant import pneumatic as pn
+      >>> cmd = jnp.full((40, 5), pn.PRESSURE_MAX)  # 2 s at 13 psi
+      >>> out = pn.simulate_jit(pn.default_params(), cmd, jax.random.key(0))
+      >>> out["positions"].shape
+      (40, 78)
 
     References:
       The SGPN paper (Sections 2.2 and 3.1: 0-13 psi, 20 Hz, 78 positions relative to the palm).

@@ -1,7 +1,7 @@
 <!-- Right hand wearing the SGPN soft pneumatic glove (five PNBA actuators), for MuJoCo MJX.
-     Generated once from anthropometric segment lengths (hand length 0.19 m, Buchholz et al. 1992 ratios)
-     and kept as a static asset. Palm frame (= world frame, the palm is welded): x radial (towards the thumb),
-     y distal (towards the fingertips), z palmar (out of the palm). Every hinge flexes about its body +x axis,
+     Segment lengths of an adult hand of length 0.19 m (index 47/27/20 mm, thumb 46/34/28 mm), close to
+     the proportions of Buchholz et al. 1992; timestep 5 ms = 10 substeps per 20 Hz sample.
+     Palm frame (= world frame, the palm is welded): x radial (towards the thumb), y distal (towards the fingertips), z palmar (out of the palm). Every hinge flexes about its body +x axis,
      so positive angles are flexion. No joint limits, no contacts, no actuators: the model has no constraint
      rows, so reverse-mode autodiff works through mjx.step. Pressure torques, actuator elastomer stiffness,
      the wearer's passive stiffness and smooth end-range stops are applied from JAX (qfrc_applied) and damping
@@ -13,7 +13,7 @@
     <flag contact="disable" constraint="disable"/>
   </option>
   <default>
-    <joint type="hinge" axis="1 0 0" limited="false" damping="0.005" armature="0"/>
+    <joint type="hinge" axis="1 0 0" limited="false" damping="0.005" armature="0"/>  <!-- damping: C-MuJoCo viewing only; MJX uses PneumaticParams -->
     <geom type="capsule" contype="0" conaffinity="0" rgba="0.85 0.7 0.6 1"/>
     <site size="0.003" rgba="0.1 0.3 0.9 1"/>
   </default>
