@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     models = [m.strip() for m in args.models.split(",") if m.strip()] if args.models else None
     n = len(models) if models else len(PAPERS[args.paper]["models"])
     if args.paper == "sata" and not args.no_t_study and (models is None or "sata_lstm" in models):
-        n += 2
+        n += 3 if args.quick else 2
     bar = None
     if not args.quiet:
         from tqdm import tqdm

@@ -58,17 +58,18 @@ PAPERS: dict[str, dict[str, Any]] = {
 # Quick mode: config overrides per paper (all models) and per model, in --set syntax.
 QUICK: dict[str, dict[str, list[str]]] = {
     "sata": {
-        "*": ["stride=8", "batch_size=64", "learning_rate=3e-3", "val_fraction=0.15", "checkpoint_every=5"],
+        "*": ["stride=4", "batch_size=64", "learning_rate=5e-3", "val_fraction=0.15", "checkpoint_every=5"],
         "lr": ["fit_max_windows=20000"],
         "rf": ["fit_max_windows=4000", "model.n_estimators=30", "model.max_depth=12", "model.max_features=0.3"],
-        "fc": ["epochs=40"],
-        "lstm": ["epochs=25", "model.hidden_size=32"],
-        "lstm_stiffness": ["epochs=25", "model.hidden_size=32", "model.stiffness_hidden_size=32"],
-        "sata_lstm": ["epochs=25", "model.hidden_size=32", "model.stiffness_hidden_size=32"],
+        "fc": ["epochs=30"],
+        "lstm": ["epochs=15", "model.hidden_size=16"],
+        "lstm_stiffness": ["epochs=15", "model.hidden_size=16", "model.stiffness_hidden_size=16"],
+        "sata_lstm": ["epochs=15", "model.hidden_size=16", "model.stiffness_hidden_size=16"],
+        "t_study": ["epochs=8", "stride=8"],
     },
     "bt": {
-        "*": ["stride=8", "batch_size=64", "learning_rate=3e-3", "val_fraction=0.15", "epochs=25", "checkpoint_every=5",
-              "model.hidden_size=32", "model.num_layers=2"],
+        "*": ["stride=4", "batch_size=64", "learning_rate=5e-3", "val_fraction=0.15", "epochs=15", "checkpoint_every=5",
+              "model.hidden_size=16", "model.num_layers=2"],
     },
     "sgpn": {
         "*": ["epochs=100", "checkpoint_every=20"],
@@ -286,9 +287,11 @@ def _t_study(ds, out: Path, config_dir: Path, quick: bool, overrides, progress, 
     for t in T_STUDY:
         t0 = time.perf_counter()
         extra = _overrides("sata", "sata_lstm", quick, overrides)
+        if quick:  # a smaller study: all three T trained alike, with fewer epochs and windows
+            extra = extra + QUICK["sata"]["t_study"]
         cfg = load_config(config_dir / "sata_lstm.toml", extra + [f"model.window={t}"])
-        # T = 40 is the main SATA-LSTM run (the same config); the others are trained alike.
-        run_dir = out / "runs" / ("sata_lstm" if t == 40 else f"sata_lstm_T{t}")
+        # Full mode: T = 40 is the main SATA-LSTM run (the same config); the others are trained alike.
+        run_dir = out / "runs" / ("sata_lstm" if t == 40 and not quick else f"sata_lstm_T{t}")
         progress("model", {"model": f"sata_lstm T={t}", "epochs": cfg.epochs})
         if not _complete(run_dir, cfg.epochs):
             opts = {k: v for k, v in to_dict(cfg).items() if k not in ("model", "epochs", "protocol")}
@@ -300,7 +303,7 @@ def _t_study(ds, out: Path, config_dir: Path, quick: bool, overrides, progress, 
         study[str(t)] = {"rmse": ev["rmse"], "mae": ev["mae"], "time_per_estimate_s": _time_per_estimate(run),
                          "epochs": cfg.epochs, "run": str(run_dir.relative_to(out))}
         wall[f"t_study_T{t}_s"] = time.perf_counter() - t0
-        if t != 40:
+        if t != 40 or quick:
             progress("t_done", {"T": t})
     return study
 
