@@ -60,6 +60,12 @@ _BLOCK = 65536  # rows parsed at a time
 _F32_FORMAT = "%.9g"  # 9 significant digits round-trip every float32 exactly
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def columns(ds_or_protocol_inputs: Sequence[str], targets: Sequence[str]) -> tuple[str, ...]:
     """The CSV header: ``trial, object, split, time``, then the inputs, then the targets."""
     return META_COLUMNS + tuple(ds_or_protocol_inputs) + tuple(targets)
@@ -98,6 +104,7 @@ def export_csv(ds: Dataset, path: str | os.PathLike, overwrite: bool = False) ->
                 vals = np.concatenate([x[s], y[s]], axis=1).astype(np.float64).tolist()
                 head = [str(i), trial.object, trial.split]
                 w.writerows(head + [t] + [_F32_FORMAT % v for v in row] for t, row in zip(times, vals))
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file ordinary permissions
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

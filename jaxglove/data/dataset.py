@@ -195,6 +195,9 @@ def save(ds: Dataset, out: str | Path, overwrite: bool = False) -> Path:
             time=np.ascontiguousarray(ds.time, dtype=np.float64),
             offsets=np.ascontiguousarray(ds.offsets, dtype=np.int64),
         )
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o777 & ~mask)  # mkdtemp makes 0700; give the directory ordinary permissions
         if out.exists():
             shutil.rmtree(out)
         os.replace(tmp, out)

@@ -263,3 +263,17 @@ def test_parsing_in_blocks_keeps_rows_and_errors(sata_small, tmp_path, monkeypat
     g.write_text("\n".join(lines) + "\n")
     with pytest.raises(JaxgloveError, match=r"row 100, column 'd_current': not a number: 'x1'"):
         csvio.import_csv([g], "sata")
+
+
+def test_outputs_get_ordinary_permissions(sata_small, tmp_path):
+    import os
+    import stat
+
+    mask = os.umask(0o022)
+    try:
+        d = save(sata_small, tmp_path / "perm")
+        f = csvio.export_csv(sata_small, tmp_path / "perm.csv")
+    finally:
+        os.umask(mask)
+    assert stat.S_IMODE(d.stat().st_mode) == 0o755
+    assert stat.S_IMODE(f.stat().st_mode) == 0o644

@@ -62,9 +62,11 @@ def test_sata_signals_span_the_papers_ranges(sata_real):
 def test_bt_signals_span_the_papers_ranges():
     ds = bt.simulate(seed=0, quick=True, objects=["S1", "S5"])
     peaks = _peaks(ds, "force", "train")
-    # BT Sec. III.B: random end-points so that the fingertip force is 5-16 N during firm grasp.
-    assert 3.0 < peaks.min() and peaks.max() < 20.0, peaks
-    assert peaks.max() - peaks.min() > 4.0, peaks
+    # BT Sec. III.B: random end-points so that the fingertip force is 5-16 N during firm grasp; the
+    # random sheath bending (0-360 deg) spreads the peaks around the range calibrated at 180 deg.
+    assert 3.0 < peaks.min() and peaks.max() < 25.0, peaks
+    assert np.quantile(peaks, 0.1) > 4.0 and np.quantile(peaks, 0.9) < 19.0, peaks
+    assert peaks.max() - peaks.min() > 6.0, peaks
     assert np.isfinite(ds.x).all()
 
 
