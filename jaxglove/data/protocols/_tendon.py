@@ -30,6 +30,8 @@ def select_objects(available: Sequence[str], requested: Sequence[str] | None, pr
     """
     if requested is None:
         return list(available)
+    if not requested:
+        raise JaxgloveError(f"--objects: no {protocol} objects selected (known: {', '.join(available)})")
     for name in requested:
         if name not in available:
             raise JaxgloveError(
