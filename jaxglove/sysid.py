@@ -715,6 +715,38 @@ def covariance(jac_z: np.ndarray, r: np.ndarray, dtheta_dz: np.ndarray) -> tuple
   return cov, sigma2
 
 
+def sandwich_covariance(jac_z: np.ndarray, r: np.ndarray, dtheta_dz: np.ndarray, channel: np.ndarray,
+                        valid: np.ndarray) -> np.ndarray:
+  r"""Covariance allowing a different residual variance per channel (heteroscedastic sandwich).
+
+  .. math:: \Sigma = (J^T J)^{-1} J^T \mathrm{diag}(\sigma_c^2) J (J^T J)^{-1}, \quad
+     \sigma_c^2 = \frac{\sum_{t \in c} r_t^2}{m_c - n m_c / m}
+
+  The plain `covariance` pools one ``sigma^2`` over channels whose scaled noise may differ by orders
+  of magnitude (e.g. load cells vs the FSR with ``--scale std``); this estimate does not.
+
+  Args:
+    jac_z: ``[m, n]``; r: ``[m]``; dtheta_dz: ``[n]``.
+    channel: ``[m]`` channel index of each residual.
+    valid: ``[m]`` bool, recorded (not padded) residuals.
+
+  Returns:
+    ``Sigma [n, n]``.
+  """
+  n = jac_z.shape[1]
+  jt = jac_z / dtheta_dz[None, :]
+  m = max(int(valid.sum()), 1)
+  var = np.zeros_like(r)
+  for c in np.unique(channel):
+    sel = (channel == c) & valid
+    mc = int(sel.sum())
+    if mc:
+      var[channel == c] = float(np.sum(r[sel] ** 2)) / max(mc - n * mc / m, 1.0)
+  inv = np.linalg.pinv(jt.T @ jt)
+  meat = jt.T @ (jt * var[:, None])
+  return inv @ meat @ inv
+
+
 # ----------------------------------------------------------------------------------------------
 # The public driver
 # ----------------------------------------------------------------------------------------------
@@ -726,13 +758,16 @@ class FitResult:
 
   Attributes:
     params: label -> fitted value (SI units); labels are parameter names, or ``name[object]``.
-    stderr: label -> standard error (same units), from `covariance`.
+    stderr: label -> standard error (same units), from `covariance` (pooled sigma^2 (J^T J)^-1).
+    stderr_sandwich: label -> standard error from `sandwich_covariance` (per-channel variance).
     init: label -> value of the first starting point.
     cost: ``1/2 |r|^2`` at the optimum (scaled residuals, dimensionless).
     sigma2: residual variance estimate ``|r|^2 / (m - n)``.
     rms: channel -> residual RMS in the channel's unit (recorded samples only).
     scales: channel -> residual scale used.
     correlation: ``[n, n]`` parameter correlation matrix (list of lists).
+    information: label -> channel -> share of the parameter's Fisher information
+      ``diag(J_theta^T J_theta)`` that the channel carries (which signals identify it).
     method, starts, iterations, evaluations, converged, time_s: solver facts.
     start_costs: final cost of every start.
     history: best cost after each iteration.
@@ -744,12 +779,14 @@ class FitResult:
 
   params: dict
   stderr: dict
+  stderr_sandwich: dict
   init: dict
   cost: float
   sigma2: float
   rms: dict
   scales: dict
   correlation: list
+  information: dict
   method: str
   starts: int
   iterations: int
@@ -918,6 +955,11 @@ def _result(problem: Problem, trace: SolveTrace, ids, dataset, method, starts, t
   dtheta = (hi - lo) * s * (1 - s)
   cov, sigma2 = covariance(trace.jac[best], trace.r[best], dtheta)
   se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+  shape = np.asarray(problem.measured).shape
+  chan = np.broadcast_to(np.arange(shape[-1]), shape).reshape(-1)
+  valid = np.broadcast_to(np.asarray(problem.mask, bool)[..., None], shape).reshape(-1)
+  cov_h = sandwich_covariance(trace.jac[best], trace.r[best], dtheta, chan, valid)
+  se_h = np.sqrt(np.maximum(np.diag(cov_h), 0.0))
   dn = np.where(se > 0, se, 1.0)
   corr = cov / dn[:, None] / dn[None, :]
   r = trace.r[best].reshape(np.asarray(problem.measured).shape)
@@ -925,13 +967,19 @@ def _result(problem: Problem, trace: SolveTrace, ids, dataset, method, starts, t
   sc = np.asarray(problem.scale, np.float64)
   rms = {c: float(np.sqrt(np.mean((r[..., k][mask] * sc[k]) ** 2))) for k, c in enumerate(problem.channels)}
   labels = problem.labels
+  jt = trace.jac[best] / dtheta[None, :]
+  info = (jt ** 2).reshape(shape[:-1] + (shape[-1], -1)).sum(axis=tuple(range(len(shape) - 1)))  # [C, n]
+  share = info / np.maximum(info.sum(axis=0, keepdims=True), 1e-300)
   return FitResult(
       params={l: float(v) for l, v in zip(labels, theta)},
       stderr={l: float(v) for l, v in zip(labels, se)},
+      stderr_sandwich={l: float(v) for l, v in zip(labels, se_h)},
       init={l: float(v) for l, v in zip(labels, theta0)},
       cost=float(trace.cost[best]), sigma2=sigma2, rms=rms,
       scales={c: float(v) for c, v in zip(problem.channels, sc)},
-      correlation=np.round(corr, 4).tolist(), method=method, starts=int(starts),
+      correlation=np.round(corr, 4).tolist(),
+      information={l: {c: float(share[k, j]) for k, c in enumerate(problem.channels)} for j, l in enumerate(labels)},
+      method=method, starts=int(starts),
       iterations=int(trace.iterations), evaluations=int(trace.evaluations),
       converged=bool(trace.converged[best]), time_s=float(trace.time_s),
       start_costs=[float(c) for c in trace.cost], history=[float(h) for h in trace.history],

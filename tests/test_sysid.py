@@ -214,7 +214,7 @@ def recovery():
   noisy = _add_sensor_noise(sim, gen.channels, np.random.default_rng(0))
   flat = noisy.reshape(-1, noisy.shape[-1])
   ds = Dataset(**{**skel.__dict__, "x": flat[:, :5].astype(np.float32), "y": flat[:, 5:].astype(np.float32)})
-  res = sysid.fit(ds, FIT_NAMES, method="lm", init=START, max_iter=12)
+  res = sysid.fit(ds, FIT_NAMES, method="lm", init=START, max_iter=10)
   return dict(ds=ds, sim=sim, res=res, gen=gen, fn=fn, z_true=z_true, jac=np.asarray(jac[0]), r=np.asarray(r[0]))
 
 
@@ -222,21 +222,24 @@ def test_exact_jacobian_matches_central_differences(recovery):
   import jax.numpy as jnp
 
   gen, fn, z = recovery["gen"], recovery["fn"], recovery["z_true"]
-  h = 2e-2
-  j = 1  # tendon_stiffness
-  e = np.zeros_like(z)
-  e[j] = h
-  rp, _ = fn(gen, jnp.asarray(np.stack([z + e]), jnp.float32))
-  rm, _ = fn(gen, jnp.asarray(np.stack([z - e]), jnp.float32))
-  fd = (np.asarray(rp[0]) - np.asarray(rm[0])) / (2 * h)
-  exact = recovery["jac"][:, j]
+  # directional derivative J v along a random direction, against a central difference of step h
+  # (h small: the signals have sharp stick-slip and contact transitions, so a large step measures
+  # the secant, not the tangent; at h = 2e-2 they differ by ~8 %)
+  v = np.random.default_rng(3).normal(size=z.shape)
+  v /= np.linalg.norm(v)
+  h = 4e-3
+  rp, _ = fn(gen, jnp.asarray((z + h * v)[None], jnp.float32))
+  rm, _ = fn(gen, jnp.asarray((z - h * v)[None], jnp.float32))
+  fd = (np.asarray(rp[0], np.float64) - np.asarray(rm[0], np.float64)) / (2 * h)
+  exact = recovery["jac"] @ v
   rel = np.linalg.norm(fd - exact) / np.linalg.norm(exact)
-  assert rel < 0.05, f"relative difference {rel:.3g} between jacfwd and central differences"
+  assert rel < 0.03, f"relative difference {rel:.3g} between jacfwd and central differences"
 
 
 def test_recovers_parameters_within_two_percent(recovery):
   res = recovery["res"]
   errors = {n: abs(res.params[n] / TRUE[n] - 1) for n in FIT_NAMES}
+  print("recovery:", {n: (res.params[n], res.stderr[n], errors[n]) for n in FIT_NAMES}, res.iterations, res.cost)
   bad = {n: f"{res.params[n]:.5g} vs {TRUE[n]:.5g} ({e:.2%}, stderr {res.stderr[n]:.3g})"
          for n, e in errors.items() if e > RECOVERY_TOL}
   assert not bad, f"not recovered within {RECOVERY_TOL:.0%}: {bad}"
@@ -253,6 +256,9 @@ def test_result_json_and_figure(recovery, tmp_path):
   assert saved == json.loads(json.dumps(d))
   assert set(saved["params"]) == set(FIT_NAMES) and set(saved["stderr"]) == set(FIT_NAMES)
   assert math.isfinite(saved["cost"]) and set(saved["rms"]) == set(recovery["gen"].channels)
+  for n in FIT_NAMES:  # information shares: which channels identify each parameter
+    assert abs(sum(saved["information"][n].values()) - 1) < 1e-6, n
+    assert saved["stderr_sandwich"][n] > 0
   assert (tmp_path / "fit.png").stat().st_size > 10_000
 
 
