@@ -174,3 +174,16 @@ def test_paper_defaults_and_parameter_counts():
     assert num_params(p) == want
     out = jax.jit(sata.apply)(p, jnp.asarray(np.random.default_rng(0).normal(size=(40, 7)), jnp.float32))
     assert out.force.shape == (1,) and np.all(np.isfinite(np.asarray(out.force)))
+
+
+def test_pytorch_initialisation_bounds(built):
+    p = built["lstm"].params
+    bound = 1 / np.sqrt(SMALL["lstm"]["hidden_size"])
+    for k, layer in enumerate(p.lstm):
+        for field, value in zip(layer._fields, layer):
+            v = np.asarray(value)
+            assert np.abs(v).max() <= bound and np.abs(v).max() > 0.8 * bound, (k, field)
+            assert abs(v.mean()) < 4 * bound / np.sqrt(3 * v.size), (k, field)  # 4 sigma of U(-b, b)
+    assert np.abs(np.asarray(p.head.w)).max() <= bound
+    leaves = [np.asarray(v).ravel() for v in jax.tree.leaves(p)]
+    assert len({tuple(v[:3]) for v in leaves}) == len(leaves), "arrays must not share random draws"
