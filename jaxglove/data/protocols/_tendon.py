@@ -164,7 +164,7 @@ def run_batched(
     Returns:
       channel -> ``[B, S]`` float32 numpy arrays.
     """
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
     from jaxglove.plant import glove
 
