@@ -149,11 +149,12 @@ def bt_lstm_layer(
     h = params.w_hh.shape[1]
     state = LSTMState(jnp.zeros((h,), xs.dtype), jnp.zeros((h,), xs.dtype))
     zx = xs @ params.w_ih.T + (params.b_ih + params.b_hh)
+    w_hh_t = params.w_hh.T
     bts = bending_term(g, rho(params), eps)
 
     def step(carry: LSTMState, inp: tuple[Array, Array]) -> tuple[LSTMState, Array]:
         z, bt = inp
-        new = _bt_gates(z + params.w_hh @ carry.h, bt, carry.c)
+        new = _bt_gates(z + carry.h @ w_hh_t, bt, carry.c)
         return new, new.h
 
     _, hs = jax.lax.scan(step, state, (zx, bts), unroll=unroll)

@@ -120,7 +120,8 @@ def lstm_layer(
     """Runs `lstm_cell` over a sequence by ``jax.lax.scan``, the input projection hoisted.
 
     ``W_ih x_t + b_ih + b_hh`` is one ``[T, F] x [F, 4H]`` matmul for all steps before the scan; the
-    scan body does only the recurrent ``W_hh h_{t-1}`` matmul and the gates.
+    scan body does only the recurrent ``h_{t-1} W_hh^T`` matmul (``[B, H] x [H, 4H]`` under ``vmap``,
+    ``W_hh^T`` transposed once outside the loop) and the gates.
 
     Args:
       params: the layer's weights.
@@ -134,9 +135,10 @@ def lstm_layer(
     if state is None:
         state = lstm_zero_state(params, xs.dtype)
     zx = xs @ params.w_ih.T + (params.b_ih + params.b_hh)
+    w_hh_t = params.w_hh.T
 
     def step(carry: LSTMState, z: Array) -> tuple[LSTMState, Array]:
-        new = _lstm_gates(z + params.w_hh @ carry.h, carry.c)
+        new = _lstm_gates(z + carry.h @ w_hh_t, carry.c)
         return new, new.h
 
     final, hs = jax.lax.scan(step, state, zx, unroll=unroll)
