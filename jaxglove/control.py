@@ -386,8 +386,11 @@ class LoopSpec:
                      self.rate_hz))
 
 
+FEEDBACKS = ("estimate", "true", "sensor")
+
+
 def closed_loop(spec: LoopSpec, plant_params, est_params, gains: PIDGains, target: jax.Array, theta: jax.Array,
-                key: jax.Array) -> dict[str, jax.Array]:
+                key: jax.Array, feedback: jax.Array | None = None) -> dict[str, jax.Array]:
     """Runs the force-control loop for ``S`` samples; one ``lax.scan`` (jit it, `make_closed_loop`).
 
     Per sample: `jaxglove.plant.glove.sample_step` with the held command, `channels` of the readings,
@@ -402,11 +405,14 @@ def closed_loop(spec: LoopSpec, plant_params, est_params, gains: PIDGains, targe
       target: ``[S]`` target force per sample (N); the BT grasp state is ``target > 0``.
       theta: ``[2]`` sheath bending (flexion, extension), rad, held.
       key: sensor noise.
+      feedback: traced index into `FEEDBACKS` overriding ``spec.feedback`` (one compiled loop for
+        every feedback).
 
     Returns:
       ``[S]`` arrays: ``time`` (s, end of each sample), ``target``, ``force_true``, ``force``
       (sensor), ``estimate``, ``feedback``, ``command`` (flexion drive command applied over the
-      sample, m), ``encoder`` / drive position (m), ``flex_tension`` (N).
+      sample, m), ``encoder`` / drive position (m), ``flex_tension`` (N); ``channels`` ``[S, F]``
+      (the estimator's inputs, physical units).
     """
     from jaxglove.plant import glove
 
@@ -436,14 +442,15 @@ def closed_loop(spec: LoopSpec, plant_params, est_params, gains: PIDGains, targe
         x = channels(spec.variant, sig, prev, cmd, prev_cmd, (f_star > 0).astype(jnp.float32))
         buf, cnt, y = est_step(est_params, buf, cnt, x)
         est = y[0]
-        fb = {"estimate": est, "true": sig["force_true"], "sensor": sig["force"]}[spec.feedback]
+        fb_idx = FEEDBACKS.index(spec.feedback) if feedback is None else feedback
+        fb = jnp.stack([est, sig["force_true"], sig["force"]])[fb_idx]
         pid, u = pid_step(gains, spec.pid, pid, f_star, fb, dt)
         u = jnp.where(f_star > 0, u, jnp.maximum(pid.command - spec.pid.rate_limit * dt, spec.pid.u_min))
         pid = pid._replace(command=u, integral=jnp.where(f_star > 0, pid.integral, 0.0))
         new_cmd = jnp.stack([u, -ratio * u])
         enc = sig["encoder"] if spec.variant == "sata" else sig["position"]
         out = dict(target=f_star, force_true=sig["force_true"], force=sig["force"], estimate=est, feedback=fb,
-                   command=cmd[0], encoder=enc, flex_tension=sig["flex_tension"])
+                   command=cmd[0], encoder=enc, flex_tension=sig["flex_tension"], channels=x)
         return (plant, sig, cmd, new_cmd, buf, cnt, pid, k + 1), out
 
     carry = (state0, prev0, cmd0, cmd0, buf, cnt, pid_init(), jnp.zeros((), jnp.int32))
@@ -454,8 +461,16 @@ def closed_loop(spec: LoopSpec, plant_params, est_params, gains: PIDGains, targe
 
 def make_closed_loop(spec: LoopSpec) -> Callable:
     """``jax.jit`` of `closed_loop` for one `LoopSpec`:
-    ``fn(plant_params, est_params, gains, target [S], theta [2], key) -> dict``."""
-    return jax.jit(lambda pp, ep, g, tgt, th, k: closed_loop(spec, pp, ep, g, tgt, th, k))
+    ``fn(plant_params, est_params, gains, target [S], theta [2], key, feedback=index) -> dict``; the
+    feedback (an index into `FEEDBACKS`, default ``spec.feedback``) is traced, so one compilation
+    serves estimated, true and sensor feedback."""
+    jitted = jax.jit(lambda pp, ep, g, tgt, th, k, fb: closed_loop(spec, pp, ep, g, tgt, th, k, fb))
+
+    def fn(pp, ep, g, tgt, th, k, feedback=None):
+        idx = FEEDBACKS.index(spec.feedback) if feedback is None else feedback
+        return jitted(pp, ep, g, tgt, th, k, jnp.int32(FEEDBACKS.index(idx) if isinstance(idx, str) else idx))
+
+    return fn
 
 
 def step_target(value: float, duration_s: float, rate_hz: float, hold_s: float | None = None,
@@ -677,10 +692,10 @@ def force_control(run: ForceRun, obj: str, target: float, hold_s: float, total_s
     res = {"variant": variant, "object": obj, "target": target, "hold_s": hold_s,
            "total_s": float(tgt.shape[0] / rate), "rate_hz": rate, "gains": gains_dict(gains),
            "theta": [float(v) for v in th], "metrics": {}, "traces": {}}
+    spec = LoopSpec(variant, run.model.predict, run.normalizer, run.window, pid=PID_CONFIGS[variant])
+    fn = _loop_fn(spec)
     for fb in feedbacks:
-        spec = LoopSpec(variant, run.model.predict, run.normalizer, run.window, feedback=fb, pid=PID_CONFIGS[variant])
-        fn = _loop_fn(spec)
-        out = jax.tree.map(np.asarray, fn(pp, run.params, _as_gains(gains), tgt, th, jax.random.key(seed)))
+        out = jax.tree.map(np.asarray, fn(pp, run.params, _as_gains(gains), tgt, th, jax.random.key(seed), fb))
         res["metrics"][fb] = control_metrics(out)
         res["traces"][fb] = out
     return res

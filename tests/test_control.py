@@ -1,0 +1,196 @@
+"""Closed-loop force control and SGPN position control (jaxglove.control).
+
+One tiny SATA-LSTM run (1 epoch on a synthetic data set renamed to the SATA channels) closes the loop;
+every loop test uses the same horizon so that the loop compiles once, and its gradient once.
+"""
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxglove import control
+from jaxglove.cli import main
+from jaxglove.errors import JaxgloveError
+
+S = 50  # loop samples of every loop test (0.5 s at 100 Hz): one compilation
+TINY_SATA = {"name": "sata_lstm", "hidden_size": 8, "stiffness_hidden_size": 8, "window": 8, "num_features": 7,
+             "query_size": 4}
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    from jaxglove.train import train
+    from jaxglove.train.synthetic import synthetic_dataset
+
+    ds = synthetic_dataset(n_objects=2, trials_per_object=3, test_per_object=1, length=40)
+    ds = dataclasses.replace(ds, input_names=control.SATA_INPUTS)
+    d = tmp_path_factory.mktemp("ctl") / "sata"
+    train(ds, model=TINY_SATA, run_dir=d, epochs=1, batch_size=16)
+    return d
+
+
+@pytest.fixture(scope="module")
+def loop(run_dir):
+    run = control.load_force_run(run_dir)
+    spec = control.LoopSpec("sata", run.model.predict, run.normalizer, run.window, pid=control.PID_CONFIGS["sata"])
+    return run, spec, control.make_closed_loop(spec)
+
+
+@pytest.fixture(scope="module")
+def o2():
+    return control.object_params("sata", "O2")
+
+
+def _run(loop, o2, gains=control.HAND_GAINS["sata"], feedback="true", value=4.0):
+    run, _, fn = loop
+    tgt = control.step_target(value, S / 100.0, 100.0)
+    out = fn(o2, run.params, control.PIDGains(*map(jnp.float32, gains)), tgt, jnp.zeros(2), jax.random.key(0), feedback)
+    return jax.tree.map(np.asarray, out)
+
+
+def test_loop_channels_equal_trial_channels():
+    rng = np.random.default_rng(0)
+    names = ("ext_tension_middle", "ext_tension_index", "flex_tension", "encoder", "current", "position",
+             "ext_tension", "flex_bending", "ext_bending")
+    traj = {k: jnp.asarray(rng.standard_normal(12), jnp.float32) for k in names}
+    cmd = jnp.asarray(np.cumsum(rng.uniform(-1e-4, 3e-4, (12, 2)), 0), jnp.float32)
+    grasp = jnp.asarray(rng.integers(0, 2, 12), jnp.float32)
+    for variant in ("sata", "bt"):
+        whole = np.asarray(control.trial_channels(variant, traj, cmd, grasp))
+        assert whole.shape == (12, len(control.INPUTS[variant]))
+        for k in range(12):
+            sig = {n: v[k] for n, v in traj.items()}
+            prev = None if k == 0 else {n: v[k - 1] for n, v in traj.items()}
+            one = control.channels(variant, sig, prev, cmd[k], None if k == 0 else cmd[k - 1], grasp[k])
+            np.testing.assert_allclose(np.asarray(one), whole[k], rtol=0, atol=0, err_msg=f"{variant} sample {k}")
+    sata = np.asarray(control.trial_channels("sata", traj, cmd, grasp))
+    np.testing.assert_allclose(sata[1:, 5], np.diff(np.asarray(traj["encoder"])), rtol=1e-6)
+    assert sata[0, 5] == 0.0 and sata[0, 6] == 0.0
+
+
+def test_pid_limits_and_anti_windup():
+    cfg = control.PIDConfig(u_max=0.01, rate_limit=1.0, deriv_tau=0.01)
+    g = control.PIDGains(jnp.float32(0.01), jnp.float32(0.1), jnp.float32(0.0))
+    st = control.pid_init()
+    us = []
+    for _ in range(200):
+        st, u = control.pid_step(g, cfg, st, 4.0, 0.0, 0.01)
+        us.append(float(u))
+    assert max(us) <= cfg.u_max + 1e-9
+    # saturated with positive error: the integral stops growing (conditional integration)
+    assert float(st.integral) < 0.1
+    # one step of a negative error brings the command off the limit at once (no wound-up integral)
+    st, u = control.pid_step(g, cfg, st, 0.0, 4.0, 0.01)
+    assert float(u) < cfg.u_max
+    # the rate limit
+    cfg2 = control.PIDConfig(u_max=1.0, rate_limit=0.1)
+    st2, u2 = control.pid_step(g, cfg2, control.pid_init(), 100.0, 0.0, 0.01)
+    assert float(u2) == pytest.approx(0.1 * 0.01, rel=1e-5)
+
+
+def test_metrics_of_a_known_trace():
+    t = (np.arange(100) + 1) * 0.01
+    tgt = np.full(100, 2.0)
+    f = np.minimum(t / 0.5, 1.0) * 2.0 + np.where(t > 0.5, 0.1, 0.0)
+    out = {"time": t, "target": tgt, "force_true": f, "estimate": f}
+    m = control.control_metrics(out)
+    i = np.flatnonzero(f >= 1.8)[0]
+    assert m["t90_s"] == pytest.approx(t[i], abs=1e-9)
+    err = f[i:] - 2.0
+    assert m["rmse"] == pytest.approx(np.sqrt(np.mean(err**2)))
+    assert m["mape"] == pytest.approx(100 * np.mean(np.abs(err) / 2.0))
+    assert m["overshoot"] == pytest.approx(0.1)
+    with pytest.raises(JaxgloveError):
+        control.control_metrics({**out, "target": np.zeros(100)})
+
+
+def test_closed_loop_true_feedback_pushes_force_up(loop, o2):
+    out = _run(loop, o2)
+    assert out["force_true"].shape == (S,) and out["channels"].shape == (S, 7)
+    assert np.all(np.isfinite(out["force_true"]))
+    assert np.all(np.diff(out["command"]) >= -1e-9) or out["force_true"].max() > 1.0  # it closes, not opens
+    assert out["command"].max() > 0.01  # the integrator drove the flexion drive
+    np.testing.assert_array_equal(out["feedback"], out["force_true"])
+
+
+def test_in_loop_estimate_equals_streaming_estimator(loop, o2, run_dir):
+    from jaxglove.realtime import Estimator
+
+    out = _run(loop, o2, feedback="estimate")
+    est = Estimator(run_dir)
+    ref = est.run(out["channels"])[:, 0]
+    np.testing.assert_allclose(out["estimate"], ref, rtol=1e-4, atol=1e-4, err_msg="loop estimator != Estimator")
+    np.testing.assert_array_equal(out["feedback"], out["estimate"])
+
+
+def test_gradient_through_the_loop(loop, o2):
+    run, spec, _ = loop
+    spec = dataclasses.replace(spec, feedback="true")
+    tgt = jnp.asarray(control.step_target(4.0, S / 100.0, 100.0))
+
+    def loss(z):
+        g = jnp.exp(z)
+        out = control.closed_loop(spec, o2, run.params, control.PIDGains(g[0], g[1], g[2]), tgt, jnp.zeros(2),
+                                  jax.random.key(0))
+        return control.control_loss(out, settle_s=0.1)
+
+    z = jnp.log(jnp.asarray(control.HAND_GAINS["sata"][:2] + (1e-4,), jnp.float32))
+    val, grad = jax.jit(jax.value_and_grad(loss))(z)
+    grad = np.asarray(grad)
+    assert np.isfinite(float(val)) and np.all(np.isfinite(grad))
+    assert abs(grad[1]) > 0  # the integral gain moves the loss
+    # a step against the gradient lowers the loss (first order)
+    z2 = z - 0.05 * jnp.asarray(grad) / (np.linalg.norm(grad) + 1e-12)
+    assert float(jax.jit(loss)(z2)) < float(val)
+
+
+def test_solve_pressures_recovers_a_linear_map_within_bounds():
+    rng = np.random.default_rng(1)
+    a = jnp.asarray(rng.uniform(0.5, 1.5, (15, 5)) * 1e-3, jnp.float32)  # mm-scale tips per kPa
+
+    class Norm:
+        x = staticmethod(lambda p: p / 1e3)  # Pa -> kPa
+        y_inverse = staticmethod(lambda y: y)
+
+    predict = lambda params, x: a @ x[0]  # noqa: E731  15 = 5 tips x 3
+    cols = np.arange(15).reshape(5, 3)
+    p_true = np.array([20e3, 40e3, 60e3, 30e3, 50e3])
+    targets = np.asarray(a @ (p_true / 1e3)).reshape(5, 3)
+    p, tips = control.solve_pressures(predict, None, Norm, targets, cols, steps=600, learning_rate=0.05)
+    np.testing.assert_allclose(np.asarray(tips), targets, atol=2e-4)
+    # unreachable targets (beyond 13 psi): the pressures stay inside the bounds
+    p2, _ = control.solve_pressures(predict, None, Norm, targets * 10, cols, steps=100)
+    assert np.all(np.asarray(p2) <= control.PRESSURE_MAX) and np.all(np.asarray(p2) >= 0)
+    assert np.asarray(p2).min() > 0.9 * control.PRESSURE_MAX
+
+
+def test_read_positions(tmp_path):
+    c = tmp_path / "t.csv"
+    c.write_text("finger,x,y,z\nindex,0.01,0.02,0.03\nthumb,0.1,0.2,0.3\n")
+    t, m = control.read_positions(c)
+    np.testing.assert_array_equal(m, [1, 1, 0, 0, 0])
+    np.testing.assert_allclose(t[1], [0.01, 0.02, 0.03])
+    j = tmp_path / "t.json"
+    j.write_text(json.dumps({"positions": {"pinky": [0.0, 0.1, 0.2]}}))
+    t, m = control.read_positions(j)
+    assert m[4] == 1 and m.sum() == 1
+    for text, msg in [("finger,x,y\nindex,1,2\n", "header"), ("finger,x,y,z\nfoot,1,2,3\n", "unknown finger"),
+                      ("finger,x,y,z\nindex,a,2,3\n", "numbers")]:
+        c.write_text(text)
+        with pytest.raises(JaxgloveError, match=msg):
+            control.read_positions(c)
+    with pytest.raises(JaxgloveError, match="no such"):
+        control.read_positions(tmp_path / "none.csv")
+
+
+def test_cli_user_errors(run_dir, tmp_path, capsys):
+    assert main(["control", "--run", str(tmp_path / "missing"), "--json"]) == 2
+    assert main(["control", "--run", str(run_dir), "--gains", "1,2", "--json"]) == 2
+    assert main(["control", "--run", str(run_dir), "--positions", str(tmp_path / "p.csv")]) == 2
+    assert main(["control", "--run", str(run_dir), "--object", "O9"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("jaxglove: error:") == 4 and "O9" in err
