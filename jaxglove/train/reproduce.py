@@ -246,7 +246,26 @@ def _metrics3(ev: dict) -> dict:
     return _sub(ev, ("rmse", "mae", "mape"))
 
 
+def _rigid_objects(ds: Dataset) -> set[str]:
+    rigid = {t.object for t in ds.trials if t.meta.get("rigid")}
+    for name, info in (ds.meta.get("objects") or {}).items():
+        if isinstance(info, dict) and info.get("rigid"):
+            rigid.add(name)
+    return rigid
+
+
+def _pooled_rmse(per_object: dict, keep) -> float | None:
+    num = sum(v["n"] * v["rmse"] ** 2 for o, v in per_object.items() if keep(o) and v.get("rmse") is not None)
+    den = sum(v["n"] for o, v in per_object.items() if keep(o) and v.get("rmse") is not None)
+    return math.sqrt(num / den) if den else None
+
+
 def _sata_extras(results: dict, evals: dict, ds: Dataset, quick: bool) -> None:
+    rigid = _rigid_objects(ds)
+    if rigid:
+        results["rigid_objects"] = sorted(rigid)
+        for k, e in evals.items():
+            results["models"][k]["rmse_deformable"] = _pooled_rmse(e["test"]["per_object"], lambda o: o not in rigid)
     results["per_object"] = {k: {o: v["rmse"] for o, v in e["test"]["per_object"].items()} for k, e in evals.items()}
     results["stiffness"] = {
         k: {"rmse": e["test"]["targets"]["stiffness"]["rmse"],
@@ -317,8 +336,13 @@ def _orderings(paper: str, results: dict) -> dict:
         return bool(m[a] <= m[b]) if le else bool(m[a] < m[b])
 
     if paper == "sata":
-        return {"sata_lstm < lstm": lt("sata_lstm", "lstm"), "lstm_stiffness < lstm": lt("lstm_stiffness", "lstm"),
-                "lstm < lr": lt("lstm", "lr"), "sata_lstm < lstm_stiffness": lt("sata_lstm", "lstm_stiffness")}
+        out = {"sata_lstm < lstm": lt("sata_lstm", "lstm"), "lstm_stiffness < lstm": lt("lstm_stiffness", "lstm"),
+               "lstm < lr": lt("lstm", "lr"), "sata_lstm < lstm_stiffness": lt("sata_lstm", "lstm_stiffness")}
+        if any("rmse_deformable" in v for v in results["models"].values()):
+            m = {k: v.get("rmse_deformable") for k, v in results["models"].items()}
+            out.update({f"{c} (deformable objects only)": lt(*c.split(" < ")) for c in
+                        ("sata_lstm < lstm", "lstm_stiffness < lstm", "lstm < lr", "sata_lstm < lstm_stiffness")})
+        return out
     if paper == "bt":
         return {"bt_lstm <= lstm_boa": lt("bt_lstm", "lstm_boa", le=True), "bt_lstm < lstm": lt("bt_lstm", "lstm"),
                 "lstm_boa < lstm": lt("lstm_boa", "lstm")}
@@ -349,8 +373,12 @@ def tables_markdown(results: dict) -> str:
     unit = next((v.get("unit") for v in models.values()), "")
     if paper in ("sata", "bt"):
         parts.append(f"## Fingertip force estimation, test split (SATA Table III / BT Table I)\n")
-        parts.append(_table(["model", f"RMSE ({unit})", f"MAE ({unit})", "MAPE (%)"],
-                            [[labels.get(k, k), _n(v["rmse"]), _n(v["mae"]), _n(v["mape"], 1)] for k, v in models.items()]))
+        extra = any("rmse_deformable" in v for v in models.values())
+        head = ["model", f"RMSE ({unit})", f"MAE ({unit})", "MAPE (%)"]
+        if extra:
+            head.append(f"RMSE without rigid {', '.join(results.get('rigid_objects', []))} ({unit})")
+        parts.append(_table(head, [[labels.get(k, k), _n(v["rmse"]), _n(v["mae"]), _n(v["mape"], 1),
+                                    *([_n(v.get("rmse_deformable"))] if extra else [])] for k, v in models.items()]))
     if paper == "sata":
         objs = sorted({o for d in results["per_object"].values() for o in d})
         parts.append("\n## RMSE (N) per object (Table IV)\n")
