@@ -17,7 +17,9 @@ Signal chain of one sample period ``T = 1 / RATE_HZ`` (all SI):
    length (pressure x chamber area x offset of the strain-limiting layer), so every joint ``j`` it
    spans receives ``w_j * G_f * p_f``, with ``w_j`` the fraction of the joint the actuator covers
    (``COVERAGE``). The silicone (Dragon Skin 30) resists bending with a stiffening (hyperelastic)
-   moment ``-w_j * k_a * (theta_j + theta_j**3 / theta_a**2)``; the actuator is straight at rest.
+   moment ``-w_j * k_a * (1 + p_f / p_s) * (theta_j + theta_j**3 / theta_a**2)``; the actuator is
+   straight at rest and, inflated, stiffer (its bending stiffness doubles at ``p_s``), so the
+   pressurised glove holds the finger against gravity while the deflated one does not.
 3. Wearer: passive joint stiffness about the relaxed posture, ``-k_j (theta_j - s * theta0_j)``,
    smooth end-range stops ``-k_s * d * (softplus((theta_j - theta_max_j) / d)
    - softplus((theta_min_j - theta_j) / d))`` and viscous damping ``-c_j dtheta_j/dt``.
@@ -141,6 +143,9 @@ PARAMS: dict[str, ParamSpec] = {
     "actuator_stiffening": ParamSpec(
         "rad", (0.3, 5.0), "bending angle at which the elastomer's cubic (hyperelastic) term equals the linear one"
     ),
+    "stiffening_pressure": ParamSpec(
+        "Pa", (5e3, 1e7), "chamber pressure at which the actuator's bending stiffness has doubled"
+    ),
     "stiffness_proximal": ParamSpec("N m/rad", (0.005, 0.5), "wearer's passive stiffness of the MCP joints"),
     "stiffness_middle": ParamSpec("N m/rad", (0.002, 0.3), "wearer's passive stiffness of the PIP joints"),
     "stiffness_distal": ParamSpec("N m/rad", (0.001, 0.2), "wearer's passive stiffness of the DIP joints"),
@@ -166,13 +171,14 @@ PARAMS: dict[str, ParamSpec] = {
 """Every field of ``PneumaticParams``: name -> ``ParamSpec(unit, bounds, description)``."""
 
 _DEFAULTS = {
-    "gain_thumb": 3.07e-7,
-    "gain_index": 6.27e-7,
-    "gain_middle": 5.05e-7,
-    "gain_ring": 5.18e-7,
-    "gain_pinky": 3.80e-7,
+    "gain_thumb": 7.84e-7,
+    "gain_index": 1.928e-6,
+    "gain_middle": 1.601e-6,
+    "gain_ring": 1.626e-6,
+    "gain_pinky": 1.226e-6,
     "actuator_stiffness": 0.04,
     "actuator_stiffening": 1.2,
+    "stiffening_pressure": 3.0e4,
     "stiffness_proximal": 0.05,
     "stiffness_middle": 0.03,
     "stiffness_distal": 0.015,
@@ -188,7 +194,7 @@ _DEFAULTS = {
     "tau_deflate": 0.35,
     "hand_pitch": 0.4,
     "hand_roll": 0.0,
-    "wrist_wander": 0.15,
+    "wrist_wander": 0.2,
     "wrist_wander_tau": 1.5,
     "pressure_noise": 400.0,
     "position_noise": 1.2e-3,
@@ -210,6 +216,7 @@ class PneumaticParams:
     gain_pinky: jax.Array
     actuator_stiffness: jax.Array
     actuator_stiffening: jax.Array
+    stiffening_pressure: jax.Array
     stiffness_proximal: jax.Array
     stiffness_middle: jax.Array
     stiffness_distal: jax.Array
@@ -325,7 +332,8 @@ def _per_joint(params: PneumaticParams) -> dict[str, jax.Array]:
 def joint_torques(params: PneumaticParams, qpos: jax.Array, pressure: jax.Array) -> jax.Array:
     """Actuator and passive torques on the 15 hinges (damping excluded, it goes to ``dof_damping``).
 
-    ``tau_j = w_j G_f p_f - w_j k_a (theta_j + theta_j^3 / theta_a^2) - k_j (theta_j - s theta0_j)
+    ``tau_j = w_j G_f p_f - w_j k_a (1 + p_f / p_s) (theta_j + theta_j^3 / theta_a^2)
+    - k_j (theta_j - s theta0_j)
     - k_s d [softplus((theta_j - theta_max_j) / d) - softplus((theta_min_j - theta_j) / d)]``.
 
     Args:
@@ -343,7 +351,8 @@ def joint_torques(params: PneumaticParams, qpos: jax.Array, pressure: jax.Array)
     theta = qpos.reshape(5, 3)
     cover = jnp.asarray(COVERAGE, qpos.dtype)
     act = pj["gain"] * pressure[:, None]
-    elastomer = cover * params.actuator_stiffness * (theta + theta**3 / params.actuator_stiffening**2)
+    k_act = params.actuator_stiffness * (1.0 + pressure[:, None] / params.stiffening_pressure)
+    elastomer = cover * k_act * (theta + theta**3 / params.actuator_stiffening**2)
     wearer = pj["stiffness"] * (theta - params.rest_scale * jnp.asarray(REST_ANGLES, qpos.dtype))
     d = params.end_stop_width
     lo, hi = jnp.asarray(JOINT_RANGE[..., 0], qpos.dtype), jnp.asarray(JOINT_RANGE[..., 1], qpos.dtype)

@@ -208,7 +208,8 @@ def test_jit_matches_eager_torques_and_gravity(params):
     q = jnp.linspace(-0.5, 2.2, 15, dtype=jnp.float32)  # reaches into the end-range stops
     p = jnp.linspace(0.0, pn.PRESSURE_MAX, 5, dtype=jnp.float32)
     eager = pn.joint_torques(params, q, p)
-    np.testing.assert_allclose(jax.jit(pn.joint_torques)(params, q, p), eager, rtol=1e-6, atol=1e-9)
+    jitted = jax.jit(pn.joint_torques)(params, q, p)
+    np.testing.assert_allclose(jitted, eager, rtol=1e-6, atol=1e-6)  # float32 sums of ~1 N m terms
     w = jnp.array([0.1, -0.2])
     np.testing.assert_allclose(jax.jit(pn.gravity_vector)(params, w), pn.gravity_vector(params, w), rtol=1e-6)
     assert float(jnp.linalg.norm(pn.gravity_vector(params, w))) == pytest.approx(9.81, rel=1e-6)
@@ -218,7 +219,9 @@ def test_jit_matches_eager_torques_and_gravity(params):
     pp = jnp.zeros(5).at[1].set(pr)
     expected = (
         float(params.gain_index) * pr
-        - float(params.actuator_stiffness) * (th + th**3 / float(params.actuator_stiffening) ** 2)
+        - float(params.actuator_stiffness)
+        * (1 + pr / float(params.stiffening_pressure))
+        * (th + th**3 / float(params.actuator_stiffening) ** 2)
         - float(params.stiffness_proximal) * (th - 0.25)
     )
     assert float(pn.joint_torques(params, qq, pp)[3]) == pytest.approx(expected, rel=1e-4)
