@@ -32,9 +32,10 @@ Signal chain of one sample period ``T = 1 / RATE_HZ`` (all SI):
    points with white noise ``position_noise`` (m, per coordinate; about 1.2 mm, the paper's [11]).
 
 Torques of steps 2-3 are applied through ``qfrc_applied``; damping goes through ``dof_damping`` so the
-Euler integrator treats it implicitly (physics substep 5 ms, 10 per sample). The MJCF has no joint limits and no contacts, hence no
-constraint rows: ``mjx.step`` has no solver while-loop and reverse-mode ``jax.grad`` works, as does
-``jax.jacfwd``. Every physical parameter is a traced array of ``PneumaticParams``.
+Euler integrator treats it implicitly (physics substep 5 ms, 10 per sample). The MJCF has no joint
+limits and no contacts, hence no constraint rows: ``mjx.step`` has no solver while-loop and
+reverse-mode ``jax.grad`` works, as does ``jax.jacfwd``. Every physical parameter is a traced array
+of ``PneumaticParams``.
 
 Coordinates: palm frame, origin at the palm centre, x radial (towards the thumb), y distal (towards the
 fingertips), z palmar (out of the palm); flexion moves fingertips towards +z. Since the palm is welded
