@@ -137,6 +137,8 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
     References:
       SATA paper, Sec. III.B.2 (protocol), Table I (stiffness), Sec. IV.E-F (daily, repeat).
     """
+    import jax
+
     from jaxglove.data.dataset import Trial
     from jaxglove.data.protocols import _tendon
     from jaxglove.plant import drives
@@ -145,7 +147,9 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
     base = _tendon.plant_params(VARIANT, plant_overrides, _PROTECTED)
     _, repeat_changed = _tendon.perturb(base, seed, REPEAT_PERTURBATION)
     timing = TIMING[bool(quick)]
-    command = np.asarray(drives.sata_grasp_command(RATE_HZ, pull=PULL, ext_release=EXT_RELEASE, **timing))
+    # One compiled call instead of a dozen eager ones (each would compile on first use).
+    build = jax.jit(drives.sata_grasp_command, static_argnames=("rate_hz", *timing))
+    command = np.asarray(build(rate_hz=RATE_HZ, pull=PULL, ext_release=EXT_RELEASE, **timing))
     n_samples = command.shape[0]
 
     pieces = []
