@@ -134,7 +134,7 @@ def sata_grasp_command(
     rate_hz: float = 100.0,
     *,
     pull: float | jax.Array = 0.094,
-    ext_release: float | jax.Array = 0.015,
+    ext_release: float | jax.Array = 0.02,
     start_s: float = 0.2,
     grasp_s: float = 1.5,
     hold_s: float = 1.5,

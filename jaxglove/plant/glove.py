@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import os
 from typing import Any
 
@@ -50,8 +51,10 @@ from jaxglove.plant._mjx import mjx
 VARIANTS = ("sata", "bt")
 #: Sensor rates of the papers (Hz): SATA 100 Hz, BT 80 Hz.
 DEFAULT_RATE_HZ = {"sata": 100.0, "bt": 80.0}
-#: Target physics substep (s); the substep is 1 / (rate * round(1 / (rate * DT_TARGET))).
-DT_TARGET = 5e-4
+#: Largest physics substep (s); the substep is 1 / (rate * ceil(1 / (rate * DT_TARGET))): 1 ms at
+#: 100 Hz (10 substeps), 0.96 ms at 80 Hz (13). Stable for the rigid object (20 kN/m): the fingertip
+#: and tendon kinematics are advanced to the current state before the penalties are evaluated.
+DT_TARGET = 1e-3
 ASSET = os.path.join(os.path.dirname(__file__), "assets", "tendon_glove.xml")
 
 JOINTS = ("index_mcp", "index_pip", "index_dip", "middle_mcp", "middle_pip", "middle_dip")
@@ -261,6 +264,7 @@ class GloveModel:
   dt: float = struct.field(pytree_node=False, default=5e-4)
   tip_sites: tuple[int, ...] = struct.field(pytree_node=False, default=())
   tip_bodies: tuple[int, ...] = struct.field(pytree_node=False, default=())
+  tip_joints: tuple[tuple[int, ...], ...] = struct.field(pytree_node=False, default=())
   nbody: int = struct.field(pytree_node=False, default=0)
 
 
@@ -275,7 +279,6 @@ class GloveState:
     node: [4] wire position in the sheath y of the branches (flex_index, flex_middle, ext_index,
       ext_middle), m pulled in (see ``tsm.sheath_transmission``).
     direction: [4] friction direction state of the branches, in [-1, 1].
-    penetration: [2] fingertip penetrations (index, middle) at the previous substep, m.
   """
 
   data: Any
@@ -283,7 +286,6 @@ class GloveState:
   drive_vel: jax.Array
   node: jax.Array
   direction: jax.Array
-  penetration: jax.Array
 
 
 @functools.lru_cache(maxsize=None)
@@ -295,10 +297,10 @@ def load_mj_model(dt: float = DT_TARGET) -> mujoco.MjModel:
 
 
 def substeps_for(rate_hz: float) -> tuple[int, float]:
-  """``(n_substeps, dt)`` for a sensor rate (Hz): dt close to ``DT_TARGET`` dividing the period."""
+  """``(n_substeps, dt)`` for a sensor rate (Hz): the largest dt <= ``DT_TARGET`` dividing the period."""
   if not rate_hz > 0:
     raise JaxgloveError(f"rate_hz must be positive, got {rate_hz}")
-  n = max(1, int(round(1.0 / (rate_hz * DT_TARGET))))
+  n = max(1, int(math.ceil(1.0 / (rate_hz * DT_TARGET) - 1e-9)))
   return n, 1.0 / (rate_hz * n)
 
 
@@ -324,6 +326,8 @@ def make_model(variant: str = "sata", rate_hz: float | None = None) -> GloveMode
   tendon_rest = np.array([d.ten_length[mj.tendon(t).id] for t in TENDONS])
   tip_sites = (mj.site("index_tip").id, mj.site("middle_tip").id)
   tip_bodies = tuple(int(mj.site_bodyid[s]) for s in tip_sites)
+  tip_joints = tuple(tuple(mj.joint(f"{f}_{j}").id for j in ("mcp", "pip", "dip"))
+                     for f in ("index", "middle"))
   thumb = d.site_xpos[mj.site("thumb_tip").id].copy()
   with jax.ensure_compile_time_eval():
     mx = mjx.put_model(mj)
@@ -332,7 +336,7 @@ def make_model(variant: str = "sata", rate_hz: float | None = None) -> GloveMode
         mjx_model=mx, q_rest=f32(Q_REST), q_low=f32(Q_LOW), q_high=f32(Q_HIGH),
         joint_scale=f32(JOINT_SCALE), tendon_rest=f32(tendon_rest), thumb_tip=f32(thumb),
         approach=f32(APPROACH), variant=variant, rate_hz=rate_hz, n_substeps=n, dt=dt,
-        tip_sites=tip_sites, tip_bodies=tip_bodies, nbody=mj.nbody)
+        tip_sites=tip_sites, tip_bodies=tip_bodies, tip_joints=tip_joints, nbody=mj.nbody)
 
 
 def _mjx_model(model: GloveModel, params: GloveParams):
@@ -347,10 +351,8 @@ def init_state(model: GloveModel, params: GloveParams) -> GloveState:
   d = mjx.make_data(m)
   d = d.replace(qpos=model.q_rest.astype(d.qpos.dtype))
   d = mjx.forward(m, d)
-  tips = d.site_xpos[jnp.array(model.tip_sites)]
-  delta = objects.pinch_penetration(tips, model.thumb_tip, model.approach, params.object_span)
   z2, z4 = jnp.zeros(2, jnp.float32), jnp.zeros(4, jnp.float32)
-  return GloveState(data=d, drive_pos=z2, drive_vel=z2, node=z4, direction=z4, penetration=delta)
+  return GloveState(data=d, drive_pos=z2, drive_vel=z2, node=z4, direction=z4)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -392,7 +394,11 @@ def _substep(model: GloveModel, params: GloveParams, m, carry, command, theta):
   with jax.named_scope("tendon_sheath"):
     # glove-side wire taken up by the fingers (m), minus the slack of the glove fabric
     slack = jnp.stack([params.flex_slack, params.flex_slack, params.ext_slack, params.ext_slack])
-    glove_pos = model.tendon_rest - d.ten_length + slack
+    # tendon lengths at the current qpos: MJX's kinematics are those of the previous forward pass,
+    # advanced by one step of the (already integrated) velocity: L + dt * J_ten qvel
+    ten_j = d._impl.ten_J if hasattr(d, "_impl") and hasattr(d._impl, "ten_J") else d.ten_J
+    length = d.ten_length + dt * (ten_j @ d.qvel)
+    glove_pos = model.tendon_rest - length + slack
     inv = 1.0 / params.tendon_stiffness
     node, direction, tension_p, tension_d = tsm.sheath_transmission(
         two(state.drive_pos), glove_pos, state.node, state.direction, dt,
@@ -416,10 +422,17 @@ def _substep(model: GloveModel, params: GloveParams, m, carry, command, theta):
           force_limit=params.actuator_force_limit, servo_gain=params.actuator_gain)
       current = jnp.zeros(2, jnp.float32)
   with jax.named_scope("object_contact"):
+    # fingertip pad position and velocity at the current state (hinge Jacobian axis x (p - anchor)
+    # on the previous kinematics, advanced by dt * velocity like the tendon lengths)
     tips = d.site_xpos[jnp.array(model.tip_sites)]  # [2, 3]
+    jnt = jnp.array(model.tip_joints)  # [2, 3]
+    jac = jnp.cross(d.xaxis[jnt], tips[:, None, :] - d.xanchor[jnt])  # [2, 3 joints, 3]
+    tip_vel = jnp.einsum("tjx,tj->tx", jac, d.qvel[jnt])
+    tips = tips + dt * tip_vel
     delta = objects.pinch_penetration(tips, model.thumb_tip, model.approach, params.object_span)
-    force = objects.kelvin_voigt_force(delta, (delta - state.penetration) / dt,
-                                       params.object_stiffness, params.object_damping)  # [2]
+    rate = -tip_vel @ model.approach
+    force = objects.kelvin_voigt_force(delta, rate, params.object_stiffness,
+                                       params.object_damping)  # [2]
     f = force[:, None] * model.approach
     bodies = jnp.array(model.tip_bodies)
     torque = jnp.cross(tips - d.xipos[bodies], f)
@@ -430,8 +443,7 @@ def _substep(model: GloveModel, params: GloveParams, m, carry, command, theta):
   with jax.named_scope("mjx_step"):
     d = d.replace(ctrl=-tension_d, qfrc_applied=tau, xfrc_applied=xfrc)
     d = mjx.step(m, d)
-  new = GloveState(data=d, drive_pos=pos, drive_vel=vel, node=node, direction=direction,
-                   penetration=delta)
+  new = GloveState(data=d, drive_pos=pos, drive_vel=vel, node=node, direction=direction)
   aux = dict(tension_p=tension_p, tension_d=tension_d, current=current, force=force, delta=delta,
              wrap=theta + params.theta_offset, pos=pos, vel=vel, direction=direction[::2])
   return new, aux

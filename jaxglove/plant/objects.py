@@ -22,8 +22,9 @@ import jax.numpy as jnp
 #: 0.4 mm deformation at 8 N, stable with the 0.5 ms substep of the plant.
 RIGID_STIFFNESS = 2.0e4
 
-#: Damping of the rigid stand-in (N s/m): about critical for the fingertip's ~60 g effective mass.
-RIGID_DAMPING = 30.0
+#: Damping of the rigid stand-in (N s/m): damping ratio about 0.15 for the fingertip's ~60 g
+#: effective mass.
+RIGID_DAMPING = 10.0
 #: Damping of the silicone objects (N s/m): creep time constant c/k of 3-9 ms.
 SILICONE_DAMPING = 5.0
 
