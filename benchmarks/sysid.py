@@ -32,6 +32,7 @@ TRUE = {"mu": 0.15, "tendon_stiffness": 3000.0, "object_stiffness": 1200.0, "obj
 START = {"mu": 0.12, "tendon_stiffness": 2400.0, "object_stiffness": 1500.0, "object_damping": 6.0}
 TIMING = {"start_s": 0.1, "grasp_s": 0.5, "hold_s": 0.25, "release_s": 0.4, "rest_s": 0.05}
 THETAS = (0.0, 1.5, 3.0, 4.5)
+PHASES = ({}, {"grasp_s": 0.3, "hold_s": 0.45}, {}, {"grasp_s": 0.3, "hold_s": 0.45})  # = tests/test_sysid.py
 
 
 def _noise(sim, channels, rng):
@@ -63,8 +64,8 @@ def quick_dataset(seed: int = 0):
     n = drives.sata_grasp_command(100.0, **TIMING).shape[0]
     nt = len(THETAS)
     chans = sysid.RESIDUAL_CHANNELS["sata"]
-    trials = tuple(Trial("O4", "train", {"stiffness": TRUE["object_stiffness"], "span": 0.05, "theta": th})
-                   for th in THETAS)
+    trials = tuple(Trial("O4", "train", {"stiffness": TRUE["object_stiffness"], "span": 0.05, "theta": th, **ph})
+                   for th, ph in zip(THETAS, PHASES))
     skel = Dataset(protocol="sata", rate_hz=100.0, input_names=chans[:-1], target_names=("force",),
                    units={c: ("A" if c == "current" else "m" if c == "encoder" else "N") for c in chans},
                    x=np.zeros((n * nt, 5), np.float32), y=np.zeros((n * nt, 1), np.float32),

@@ -309,7 +309,7 @@ def build_problem(
     trial_ids: Sequence[int],
     *,
     channels: Sequence[str] | None = None,
-    scale: str | dict = "std",
+    scale: str | dict = "noise",
 ) -> Problem:
   """Assemble the least-squares problem of some trials (host; numpy in, pytree out).
 
@@ -318,8 +318,10 @@ def build_problem(
     names: Physical parameter names to fit (``fittable_params``).
     trial_ids: Trials to fit (indices into the dataset).
     channels: Residual channels (default: every ``RESIDUAL_CHANNELS`` entry in the data).
-    scale: ``"std"`` (each channel's standard deviation over the fitted samples), ``"noise"`` (a robust
-      noise estimate from second differences, floored at 1 % of the std) or a dict channel -> scale.
+    scale: ``"noise"`` (default: a robust noise estimate from second differences, floored at 1 % of
+      the std, i.e. maximum-likelihood weights for white sensor noise), ``"std"`` (each channel's
+      standard deviation over the fitted samples: equal weight per channel, more robust to model
+      error in the precise channels) or a dict channel -> scale.
 
   Returns:
     A `Problem`.
@@ -595,7 +597,7 @@ def solve(
   if method not in METHODS:
     raise JaxgloveError(f"unknown method '{method}' (choose from {', '.join(METHODS)})")
   t0 = time.perf_counter()
-  z = np.asarray(z0, np.float64)
+  z = np.array(z0, np.float64)  # a copy: the loop updates z in place
   k, n = z.shape
 
   def evaluate(zz):
@@ -881,7 +883,7 @@ def fit(
     split: str | None = None,
     objects: Sequence[str] | None = None,
     channels: Sequence[str] | None = None,
-    scale: str | dict = "std",
+    scale: str | dict = "noise",
     init: dict[str, float] | None = None,
     spread: float = 0.3,
     seed: int = 0,
@@ -903,7 +905,7 @@ def fit(
     split: Only trials of this split (None: all).
     objects: Only trials of these objects.
     channels: Residual channels (default: all simulated sensor channels in the data).
-    scale: Per-channel residual scale (``"std"``, ``"noise"`` or dict; see `build_problem`).
+    scale: Per-channel residual scale (``"noise"``, ``"std"`` or dict; see `build_problem`).
     init: label or name -> first starting value (default: the variant's ``default_params``).
     spread: Relative perturbation of the other starts.
     seed: Seed of the perturbed starts.

@@ -22,6 +22,9 @@ TRUE = {"mu": 0.15, "tendon_stiffness": 3000.0, "object_stiffness": 1200.0, "obj
 START = {"mu": 0.12, "tendon_stiffness": 2400.0, "object_stiffness": 1500.0, "object_damping": 6.0}  # -20..+25 %
 TIMING = {"start_s": 0.1, "grasp_s": 0.5, "hold_s": 0.25, "release_s": 0.4, "rest_s": 0.05}  # 1.3 s
 THETAS = (0.0, 1.5, 3.0, 4.5)  # rad, one sheath bending per trial
+# Two fast closings (0.3 s): the contact is loaded faster, which is what shows the object's damping
+# (its time constant c / k is ~7 ms, so a slow closing hardly excites it).
+PHASES = ({}, {"grasp_s": 0.3, "hold_s": 0.45}, {}, {"grasp_s": 0.3, "hold_s": 0.45})
 
 
 # ----------------------------------------------------------------------------------------------
@@ -123,7 +126,8 @@ def _sata_skeleton(n_trials=len(THETAS), obj="O4", stiffness=TRUE["object_stiffn
 
   n = drives.sata_grasp_command(100.0, **TIMING).shape[0]
   chans = ("ext_tension_middle", "ext_tension_index", "flex_tension", "encoder", "current", "force")
-  trials = tuple(Trial(obj, "train", {"stiffness": stiffness, "span": 0.05, "theta": THETAS[i % len(THETAS)]})
+  trials = tuple(Trial(obj, "train", {"stiffness": stiffness, "span": 0.05, "theta": THETAS[i % len(THETAS)],
+                                      **PHASES[i % len(PHASES)]})
                  for i in range(n_trials))
   return Dataset(
       protocol="sata", rate_hz=100.0, input_names=chans[:-1], target_names=("force",),
@@ -139,6 +143,9 @@ def test_sata_trial_inputs_follow_dataset_timing():
   ds = _sata_skeleton()
   cmd, theta = sysid.trial_inputs(ds, 2)
   expect = drives.sata_grasp_command(100.0, pull=0.094, ext_release=0.02, **TIMING)
+  fast, _ = sysid.trial_inputs(ds, 1)  # per-trial phase durations override the dataset's
+  np.testing.assert_allclose(fast, np.asarray(drives.sata_grasp_command(100.0, pull=0.094, ext_release=0.02,
+                                                                        **{**TIMING, **PHASES[1]})), atol=1e-7)
   np.testing.assert_allclose(cmd, np.asarray(expect), atol=1e-7)
   np.testing.assert_allclose(theta, THETAS[2])
   plant = sysid.trial_plant(ds, 0)
