@@ -294,9 +294,11 @@ class PIDConfig:
 
 
 #: Hand-tuned gains per glove variant (tuned on true-force feedback, object O2 / S3).
-HAND_GAINS = {"sata": (0.004, 0.04, 0.0), "bt": (0.003, 0.01, 0.0)}
-#: Command limits per variant (m): SATA up to 12 cm of flexion wire, BT linear actuators 8 cm.
-PID_CONFIGS = {"sata": PIDConfig(u_max=0.12, rate_limit=0.3), "bt": PIDConfig(u_max=0.08, rate_limit=0.05)}
+HAND_GAINS = {"sata": (0.004, 0.04, 0.0), "bt": (0.002, 0.008, 0.0)}
+#: Command limits per variant (m): SATA up to 12 cm of flexion wire at up to 0.3 m/s; BT linear
+#: actuators up to 8 cm at their own speed limit (0.02 m/s: a faster command only runs ahead of the
+#: non-backdrivable actuator and overshoots).
+PID_CONFIGS = {"sata": PIDConfig(u_max=0.12, rate_limit=0.3), "bt": PIDConfig(u_max=0.08, rate_limit=0.02)}
 
 
 class PIDState(NamedTuple):
@@ -885,7 +887,8 @@ def read_positions(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 
 def positions_from_trial(dataset, trial: int | None = None, sample: int | None = None) -> tuple[np.ndarray, int, int]:
     """Target fingertip positions ``[5, 3]`` from a test trial of SGPN data (default: the first test
-    trial, at its sample of highest mean pressure). Returns ``(targets, trial, sample)``."""
+    trial, at its sample of highest mean pressure). Returns ``(targets, trial, sample)``; the
+    trial's measured pressures at that sample are ``dataset.x[dataset.trial_slice(trial)][sample]``."""
     ids = dataset.trial_indices("test")
     if trial is None:
         if len(ids) == 0:
@@ -904,7 +907,7 @@ def positions_from_trial(dataset, trial: int | None = None, sample: int | None =
 
 
 def position_control(run_dir, targets: np.ndarray, mask: np.ndarray | None = None, hold_s: float = 3.0,
-                     seed: int = 0, steps: int = 300) -> dict:
+                     seed: int = 0, steps: int = 300, reference_pressures: np.ndarray | None = None) -> dict:
     """SGPN position control: solve the pressures, apply them open loop to the pneumatic glove.
 
     The pressures from `solve_pressures` are held for ``hold_s`` on `jaxglove.plant.pneumatic.simulate`
@@ -914,7 +917,11 @@ def position_control(run_dir, targets: np.ndarray, mask: np.ndarray | None = Non
     Returns:
       A JSON-ready dict: ``pressures_pa``, ``pressures_psi``, per finger ``target``, ``estimated``
       (SGPN at the solved pressures), ``reached`` (m) and ``error_mm`` (|reached - target|) and
-      ``model_error_mm`` (|estimated - target|, the solver's residual); ``mean_error_mm``.
+      ``model_error_mm`` (|estimated - target|, the solver's residual); ``mean_error_mm``. With
+      ``reference_pressures`` (``[5]`` Pa, e.g. the pressures that produced the targets in a trial)
+      also ``reference``: the same open-loop run with those pressures, per finger ``error_mm`` (what
+      holding the recorded pressures gives: the plant's dynamics, hysteresis and wrist wander, with
+      no estimator error).
     """
     from jaxglove.plant import pneumatic
     from jaxglove.train import load_run
@@ -929,11 +936,14 @@ def position_control(run_dir, targets: np.ndarray, mask: np.ndarray | None = Non
     p, est = solve_pressures(model.predict, params, normalizer, targets, cols, mask, steps=steps)
     p = np.asarray(p, np.float64)
     n = int(round(hold_s * pneumatic.RATE_HZ))
-    cmd = np.broadcast_to(p.astype(np.float32), (n, 5))
-    out = pneumatic.simulate_jit(pneumatic.default_params(), cmd, jax.random.key(seed))
-    pos = np.asarray(out["positions_clean"], np.float64)
     last = max(1, int(round(0.5 * pneumatic.RATE_HZ)))
-    reached = pos[-last:].mean(axis=0)[cols]
+
+    def hold(pressures):
+        cmd = np.broadcast_to(np.asarray(pressures, np.float32), (n, 5))
+        out = pneumatic.simulate_jit(pneumatic.default_params(), cmd, jax.random.key(seed))
+        return np.asarray(out["positions_clean"], np.float64)[-last:].mean(axis=0)[cols]
+
+    reached = hold(p)
     est = np.asarray(est, np.float64)
     fingers = {}
     for i, f in enumerate(FINGERS):
@@ -943,5 +953,11 @@ def position_control(run_dir, targets: np.ndarray, mask: np.ndarray | None = Non
                       "error_mm": float(1e3 * np.linalg.norm(reached[i] - targets[i])),
                       "model_error_mm": float(1e3 * np.linalg.norm(est[i] - targets[i]))}
     errs = [v["error_mm"] for v in fingers.values()]
-    return {"pressures_pa": p.tolist(), "pressures_psi": (p / PSI).tolist(), "fingers": fingers,
-            "mean_error_mm": float(np.mean(errs)), "max_error_mm": float(np.max(errs)), "hold_s": hold_s}
+    res = {"pressures_pa": p.tolist(), "pressures_psi": (p / PSI).tolist(), "fingers": fingers,
+           "mean_error_mm": float(np.mean(errs)), "max_error_mm": float(np.max(errs)), "hold_s": hold_s}
+    if reference_pressures is not None:
+        ref = hold(np.clip(np.asarray(reference_pressures, np.float64), 0.0, PRESSURE_MAX))
+        per = {f: float(1e3 * np.linalg.norm(ref[i] - targets[i])) for i, f in enumerate(FINGERS) if mask[i]}
+        res["reference"] = {"pressures_psi": (np.asarray(reference_pressures) / PSI).tolist(), "error_mm": per,
+                            "mean_error_mm": float(np.mean(list(per.values())))}
+    return res

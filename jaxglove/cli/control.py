@@ -155,10 +155,13 @@ def _position(args) -> int:
     else:
         from jaxglove.data import load
 
-        targets, trial, sample = control.positions_from_trial(load(args.data), args.trial, args.sample)
+        ds = load(args.data)
+        targets, trial, sample = control.positions_from_trial(ds, args.trial, args.sample)
         mask = None
         extra = {"data": args.data, "trial": trial, "sample": sample}
-    res = {**control.position_control(args.run, targets, mask, seed=args.seed), **extra}
+        ref = ds.x[ds.trial_slice(trial)][sample]
+    res = {**control.position_control(args.run, targets, mask, seed=args.seed,
+                                      reference_pressures=None if args.positions else ref), **extra}
     if args.json:
         print(json.dumps(res))
         return 0
@@ -166,4 +169,6 @@ def _position(args) -> int:
     for f, v in res["fingers"].items():
         print(f"  {f:<7} error {v['error_mm']:.2f} mm (SGPN residual {v['model_error_mm']:.2f} mm)")
     print(f"  mean {res['mean_error_mm']:.2f} mm, max {res['max_error_mm']:.2f} mm")
+    if "reference" in res:
+        print(f"  holding the trial's own pressures instead: mean {res['reference']['mean_error_mm']:.2f} mm")
     return 0
