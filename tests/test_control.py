@@ -138,14 +138,22 @@ def test_gradient_through_the_loop(loop, o2):
                                   jax.random.key(0))
         return control.control_loss(out, settle_s=0.1)
 
+    # Forward mode along the log-ki direction (reverse mode works too, see docs/control.md, but its XLA
+    # compile is far slower on CPU); checked against a central finite difference.
     z = jnp.log(jnp.asarray(control.HAND_GAINS["sata"][:2] + (1e-4,), jnp.float32))
-    val, grad = jax.jit(jax.value_and_grad(loss))(z)
-    grad = np.asarray(grad)
-    assert np.isfinite(float(val)) and np.all(np.isfinite(grad))
-    assert abs(grad[1]) > 0  # the integral gain moves the loss
-    # a step against the gradient lowers the loss (first order)
-    z2 = z - 0.05 * jnp.asarray(grad) / (np.linalg.norm(grad) + 1e-12)
-    assert float(jax.jit(loss)(z2)) < float(val)
+    v = jnp.asarray([0.0, 1.0, 0.0])
+    val, dval = jax.jit(lambda z: jax.jvp(loss, (z,), (v,)))(z)
+    assert np.isfinite(float(val)) and np.isfinite(float(dval)) and abs(float(dval)) > 0
+    h = 0.02
+    _, _, fn = loop  # the already compiled loop
+
+    def lf(z):
+        g = jnp.exp(z)
+        out = fn(o2, run.params, control.PIDGains(g[0], g[1], g[2]), tgt, jnp.zeros(2), jax.random.key(0), "true")
+        return control.control_loss(out, settle_s=0.1)
+
+    fd = (float(lf(z + h * v)) - float(lf(z - h * v))) / (2 * h)
+    assert float(dval) == pytest.approx(fd, rel=0.2, abs=1e-4)
 
 
 def test_solve_pressures_recovers_a_linear_map_within_bounds():
