@@ -776,7 +776,8 @@ class FitResult:
     trials: fitted trial indices; objects: their objects.
     channels: residual channels.
     variant: glove variant.
-    problem: the `Problem` (not serialised); z: optimum in unconstrained coordinates.
+    problem: the `Problem` (not serialised); z: optimum in unconstrained coordinates; sim: the
+      fitted signals ``[N, S, C]`` (recorded samples; from the final residual, ``y + s r``).
   """
 
   params: dict
@@ -803,10 +804,11 @@ class FitResult:
   variant: str
   problem: Any = None
   z: Any = None
+  sim: Any = None
 
   def to_json(self) -> dict:
     """JSON-ready summary: ``params``, ``stderr``, ``cost`` first, then the rest."""
-    d = {k: v for k, v in dataclasses.asdict(self).items() if k not in ("problem", "z")}
+    d = {k: v for k, v in dataclasses.asdict(self).items() if k not in ("problem", "z", "sim")}
     d["channels"] = list(self.channels)
     return _jsonable({"params": d.pop("params"), "stderr": d.pop("stderr"), "cost": d.pop("cost"), **d})
 
@@ -986,7 +988,8 @@ def _result(problem: Problem, trace: SolveTrace, ids, dataset, method, starts, t
       converged=bool(trace.converged[best]), time_s=float(trace.time_s),
       start_costs=[float(c) for c in trace.cost], history=[float(h) for h in trace.history],
       trials=[int(i) for i in ids], objects=sorted({dataset.trials[i].object for i in ids}),
-      channels=problem.channels, variant=problem.variant, problem=problem, z=z)
+      channels=problem.channels, variant=problem.variant, problem=problem, z=z,
+      sim=np.asarray(problem.measured) + r * sc)
 
 
 def fitted_signals(result: FitResult) -> np.ndarray:
@@ -1014,7 +1017,8 @@ def plot_fit(result: FitResult, path: str | Path, sim: np.ndarray | None = None,
   import matplotlib.pyplot as plt
 
   p = result.problem
-  sim = fitted_signals(result) if sim is None else sim
+  if sim is None:
+    sim = result.sim if result.sim is not None else fitted_signals(result)
   y = np.asarray(p.measured)
   mask = np.asarray(p.mask, bool)
   nt = min(max_trials, y.shape[0])
