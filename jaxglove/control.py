@@ -14,8 +14,8 @@ the window, the estimator gives ``F_hat_k`` and the PID computes ``u_{k+1}``.
 PID (`pid_step`): position form on the error ``e = F* - F`` (N) with
 ``u = u_0 + K_p e + K_i I + K_d de/dt`` (m of wire), derivative on the filtered measurement
 (no derivative kick), command limits ``[u_min, u_max]`` and anti-windup by conditional integration
-(the integrator is frozen while the unclipped command is beyond a limit in the error's direction)
-plus a rate limit on the command. Gains are in m/N, m/(N s), m s/N.
+(the integrator is frozen while the command is held by its range or rate limit and the error
+pushes it further). Gains are in m/N, m/(N s), m s/N.
 
 Differentiable tuning (`tune_gains`): the glove model has no constraint rows (MuJoCo contacts and
 limits are off, see `jaxglove.plant.glove`), so reverse mode works through the rollout;
@@ -322,8 +322,8 @@ def pid_step(gains: PIDGains, cfg: PIDConfig, state: PIDState, target: jax.Array
     ``u = u_0 + K_p e + K_i I + K_d d(-y_f)/dt``, clipped to ``[u_min, u_max]`` and rate-limited to
     ``rate_limit`` m/s; ``e = F* - y`` (N); ``y_f`` is the measurement through a first-order filter of
     time constant ``deriv_tau`` (derivative on measurement: no kick when the target steps). Anti-windup
-    by conditional integration: the integral is held while the command is at a limit and the error
-    would drive it further out.
+    by conditional integration: the integral is held while the command is limited (by the range or
+    by the rate limit) and the error would drive it further out.
 
     Args:
       gains: `PIDGains`.
@@ -344,15 +344,19 @@ def pid_step(gains: PIDGains, cfg: PIDConfig, state: PIDState, target: jax.Array
     a = dt / (cfg.deriv_tau + dt)
     y_f = state.measure + a * (measurement - state.measure)
     d = -(y_f - state.measure) / dt
-    integral = state.integral + e * dt
-    raw = cfg.u0 + gains.kp * e + gains.ki * integral + gains.kd * d
-    high = (raw > cfg.u_max) & (e > 0)
-    low = (raw < cfg.u_min) & (e < 0)
-    integral = jnp.where(high | low, state.integral, integral)
-    raw = cfg.u0 + gains.kp * e + gains.ki * integral + gains.kd * d
     step = cfg.rate_limit * dt
-    u = state.command + jnp.clip(raw - state.command, -step, step)
-    u = jnp.clip(u, cfg.u_min, cfg.u_max)
+
+    def output(integral):
+        raw = cfg.u0 + gains.kp * e + gains.ki * integral + gains.kd * d
+        u = state.command + jnp.clip(raw - state.command, -step, step)
+        return raw, jnp.clip(u, cfg.u_min, cfg.u_max)
+
+    integral = state.integral + e * dt
+    raw, u = output(integral)
+    # The output is limited (range or rate) and the error would push further: hold the integral.
+    held = ((raw > u) & (e > 0)) | ((raw < u) & (e < 0))
+    integral = jnp.where(held, state.integral, integral)
+    raw, u = output(integral)
     return PIDState(integral, y_f, u), u
 
 
