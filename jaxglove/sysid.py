@@ -1034,12 +1034,13 @@ def plot_fit(result: FitResult, path: str | Path, sim: np.ndarray | None = None,
       if t == 0:
         ax.set_ylabel(c, fontsize=8)
       ax.tick_params(labelsize=7)
-    axes[0, t].set_title(f"trial {result.trials[t]} ({result.objects[0] if len(result.objects) == 1 else ''})",
-                         fontsize=8)
+    axes[0, t].set_title(f"trial {result.trials[t]}", fontsize=8)
     axes[-1, t].set_xlabel("time (s)", fontsize=8)
   axes[0, 0].legend(fontsize=7, loc="upper right")
-  txt = ", ".join(f"{k}={v:.4g}±{result.stderr[k]:.2g}" for k, v in result.params.items())
-  fig.suptitle(f"sysid ({result.variant}, {result.method}): {txt}", fontsize=8)
+  items = [f"{k}={v:.4g}±{result.stderr[k]:.2g}" for k, v in result.params.items()]
+  lines = [", ".join(items[i:i + 3]) for i in range(0, len(items), 3)]
+  fig.suptitle(f"sysid ({result.variant}, {result.method}, objects {', '.join(result.objects)}): measured (grey) "
+               f"vs fitted (red)\n" + "\n".join(lines), fontsize=8)
   fig.tight_layout()
   path = Path(path)
   path.parent.mkdir(parents=True, exist_ok=True)
