@@ -60,10 +60,21 @@ def bt_small():
 @pytest.fixture(scope="session")
 def sata_real(tmp_path_factory):
     """The quick SATA protocol for O1 (softest) and O7 (rigid) on the real MJX plant, simulated once
-    per session through the CLI and loaded back from disk (32 trials; the MJX compile dominates)."""
+    per session through the CLI and loaded back from disk (16 trials; the MJX compile dominates)."""
     from jaxglove.cli import main
     from jaxglove.data import load
 
+    from jaxglove.data.protocols import sata
+
     out = tmp_path_factory.mktemp("sata_real") / "ds"
-    assert main(["simulate", "sata", "--quick", "--objects", "O1,O7", "--seed", "0", "--quiet", "--out", str(out)]) == 0
+    # One vmapped chunk (16 trials) instead of two: 4 train, 2 test, 2 repeat per object during this
+    # run only (the quick protocol's first trials: draws depend on the trial index, not the count).
+    saved = dict(sata.COUNTS)
+    sata.COUNTS.update(train=(80, 4), test=(20, 2), repeat=(20, 2))
+    try:
+        argv = ["simulate", "sata", "--quick", "--objects", "O1,O7", "--seed", "0", "--quiet", "--out", str(out)]
+        assert main(argv) == 0
+    finally:
+        sata.COUNTS.clear()
+        sata.COUNTS.update(saved)
     return load(out)

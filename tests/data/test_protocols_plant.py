@@ -1,6 +1,7 @@
 """The protocols on the real MJX tendon-glove plant: the signals span the papers' ranges.
 
-SATA runs in the tests (one quick simulation of O1 and O7 per session, ``sata_real``); the BT check
+SATA runs in the tests (one quick simulation of O1 and O7 per session, ``sata_real``, with fewer
+trials); the BT check
 costs a second MJX compile and runs only with ``JAXGLOVE_SLOW_TESTS=1``.
 """
 
@@ -29,7 +30,7 @@ def test_sata_quick_dataset_layout(sata_real):
     assert sorted({(t.split, t.object) for t in ds.trials}) == sorted(
         (s, o) for s in ("train", "test", "repeat") for o in ("O1", "O7")
     )
-    assert len(ds.trial_indices("train", ["O1"])) == 10 and len(ds.trial_indices("test", ["O7"])) == 3
+    assert len(ds.trial_indices("train", ["O1"])) == 4 and len(ds.trial_indices("test", ["O7"])) == 2
     assert np.isfinite(ds.x).all() and np.isfinite(ds.y).all()
     assert ds.meta["source"] == "simulated" and ds.meta["seed"] == 0 and ds.meta["quick"] is True
 
