@@ -299,6 +299,91 @@ def bench_epoch(model: Any, quick: bool, seed: int = 0) -> dict:
     return row(f"epoch/{model.name}", j_s * scale, "torch eager loop", t_s * scale, note=note)
 
 
+# ------------------------------------------------------------------------ variant: batched custom VJP
+# Benchmark-local variant of jaxglove.nn's LSTM (issue 9 item 3): the batch handled explicitly in
+# time-major layout [T, B, ...] instead of jax.vmap over unbatched windows, and a hand-written VJP of
+# the recurrence: the forward scan keeps the activated gates, the reverse scan does one
+# [B, 4H] x [4H, H] matmul per step, and dW_hh is one [4H, T*B] x [T*B, H] matmul after the scan.
+# Gradients equal autodiff's (tests/test_benchmarks.py); `python -m benchmarks.train --variants`
+# times it against the model's vmap path.
+
+
+def _split4(z):
+    return jnp.split(z, 4, axis=-1)
+
+def _fwd_scan(w_hh, zx, unroll):
+    B = zx.shape[1]; H = w_hh.shape[1]
+    def step(carry, z):
+        h, c = carry
+        i, f, g, o = _split4(z + h @ w_hh.T)
+        i, f, g, o = jax.nn.sigmoid(i), jax.nn.sigmoid(f), jnp.tanh(g), jax.nn.sigmoid(o)
+        c = f * c + i * g
+        h = o * jnp.tanh(c)
+        return (h, c), (h, c, jnp.concatenate([i, f, g, o], -1))
+    z0 = jnp.zeros((B, H), zx.dtype)
+    _, (hs, cs, gates) = jax.lax.scan(step, (z0, z0), zx, unroll=unroll)
+    return hs, cs, gates
+
+def make_recurrence(unroll: int = 1):
+    @jax.custom_vjp
+    def recurrence(w_hh, zx):
+        """hs [T, B, H] of the LSTM recurrence from pre-activations zx [T, B, 4H] (input part)."""
+        return _fwd_scan(w_hh, zx, unroll)[0]
+
+    def fwd(w_hh, zx):
+        hs, cs, gates = _fwd_scan(w_hh, zx, unroll)
+        return hs, (w_hh, hs, cs, gates)
+
+    def bwd(res, dhs):
+        w_hh, hs, cs, gates = res
+        zero = jnp.zeros_like(hs[:1])
+        h_prev = jnp.concatenate([zero, hs[:-1]])
+        c_prev = jnp.concatenate([zero, cs[:-1]])
+        def step(carry, inp):
+            dh_next, dc_next = carry
+            dh_t, c_t, c_p, gt = inp
+            i, f, g, o = _split4(gt)
+            dh = dh_t + dh_next
+            tc = jnp.tanh(c_t)
+            dc = dc_next + dh * o * (1 - tc * tc)
+            dz = jnp.concatenate([dc * g * i * (1 - i), dc * c_p * f * (1 - f), dc * i * (1 - g * g), dh * tc * o * (1 - o)], -1)
+            return (dz @ w_hh, dc * f), dz
+        z0 = jnp.zeros_like(hs[0])
+        _, dZ = jax.lax.scan(step, (z0, z0), (dhs, cs, c_prev, gates), reverse=True, unroll=unroll)
+        # The recurrent weights' gradient as one [4H, T*B] x [T*B, H] matmul after the scan.
+        dw = jnp.einsum("tbg,tbh->gh", dZ, h_prev)
+        return dw, dZ
+
+    recurrence.defvjp(fwd, bwd)
+    return recurrence
+
+def lstm_layer_tm(layer, xs, rec):
+    """One layer on time-major xs [T, B, F] -> hs [T, B, H]; input projection hoisted."""
+    zx = xs @ layer.w_ih.T + (layer.b_ih + layer.b_hh)
+    return rec(layer.w_hh, zx)
+
+def lstm_regressor_b(params, x, rec):
+    hs = jnp.swapaxes(x, 0, 1)
+    for layer in params.lstm:
+        hs = lstm_layer_tm(layer, hs, rec)
+    return hs[-1] @ params.head.w.T + params.head.b
+
+def sata_b(params, x, rec):
+    xt = jnp.swapaxes(x, 0, 1)
+    s = lstm_regressor_b(params.stiffness, x, rec)  # [B, 1]
+    sT = jnp.broadcast_to(s, (xt.shape[0],) + s.shape)
+    hs = xt
+    for layer in params.force_lstm:
+        hs = lstm_layer_tm(layer, jnp.concatenate([hs, sT], -1), rec)
+    Hh = jnp.concatenate([hs, sT], -1)
+    a = params.attention
+    last = Hh[-1]
+    q = jax.nn.relu(Hh.sum(0) @ a.w.T + a.b)
+    alpha = jax.nn.sigmoid(last @ a.w_h.T + q @ a.w_q.T + a.b_h + a.b_q)
+    force = ((1 + alpha) * last) @ params.head.w.T + params.head.b
+    return jnp.concatenate([force, s], -1)
+
+
 def run(quick: bool, models: tuple[str, ...] = MODELS) -> list[dict]:
     """The train suite's rows: ``train_step/<model>`` and ``epoch/<model>`` for each model."""
     rows = []
@@ -313,3 +398,106 @@ def run(quick: bool, models: tuple[str, ...] = MODELS) -> list[dict]:
             print(f"[train] {r['name']}: {time.perf_counter() - t0:.0f} s wall", file=sys.stderr)
             rows.append(r)
     return rows
+
+
+def variants(models: tuple[str, ...] = ("lstm", "sata_lstm"), unrolls: tuple[int, ...] = (1, 4), repeats: int = 5) -> list[dict]:
+    """CPU time (``time.process_time``) of one B = 32 train step for each LSTM variant, in alternation.
+
+    Process CPU time, not wall time, so that a CPU shared with other work still gives usable numbers
+    (run single-threaded: ``--threads 1``). Also times the same step inside a 16-step ``lax.scan`` to
+    separate per-call dispatch from compute, and the PyTorch reference in the same process.
+    """
+    import statistics
+
+    import torch
+
+    from benchmarks import torch_ref
+
+    batched = {"lstm": lstm_regressor_b, "sata_lstm": sata_b}
+    rng = np.random.default_rng(0)
+    out = []
+    for name in models:
+        from jaxglove.nn import get_model
+
+        base = get_model(name)
+        x = jnp.asarray(rng.standard_normal((BATCH, base.config.window, base.config.num_features), dtype=np.float32))
+        y = jnp.asarray(rng.standard_normal((BATCH, len(base.targets)), dtype=np.float32))
+        cands: dict[str, Callable] = {}
+        for u in unrolls:
+            m = get_model(name, unroll=u)
+            cands[f"vmap(model.predict) unroll={u}"] = lambda p, x, m=m: jax.vmap(m.predict, (None, 0))(p, x)
+        for u in unrolls:
+            cands[f"time-major custom VJP unroll={u}"] = lambda p, x, u=u: batched[name](p, x, make_recurrence(u))
+        opt = optimizer()
+        fns = {}
+        for k, f in cands.items():
+            def step(p, s, x, y, f=f):
+                v, g = jax.value_and_grad(lambda p: jnp.mean(jnp.sum((f(p, x) - y) ** 2, -1)))(p)
+                upd, s = opt.update(g, s, p)
+                return optax.apply_updates(p, upd), s, v
+
+            def multi(p, s, x, y, step=step):
+                (p, s), v = jax.lax.scan(lambda c, _: (step(*c, x, y)[:2], 0.0), (p, s), None, length=16)
+                return p, s, v
+
+            st = {"p": base.init(jax.random.key(0))}
+            st["s"] = opt.init(st["p"])
+            js, jm = jax.jit(step, donate_argnums=(0, 1)), jax.jit(multi, donate_argnums=(0, 1))
+            for fn in (js, jm):
+                st["p"], st["s"], v = fn(st["p"], st["s"], x, y)
+                jax.block_until_ready(v)
+            fns[k] = (js, jm, st)
+        tm = torch_ref.build(name, base.config).from_jax(base.init(jax.random.key(0))).train()
+        tstep = torch_train_step(tm, base.loss_weights)
+        xt, yt = torch.from_numpy(np.asarray(x)), torch.from_numpy(np.asarray(y))
+        for _ in range(3):
+            tstep(xt, yt)
+        times: dict[str, list[list[float]]] = {k: [[], []] for k in fns}
+        times["torch"] = [[], []]
+        for _ in range(repeats):
+            for k, (js, jm, st) in fns.items():
+                t0 = time.process_time()
+                for _ in range(8):
+                    st["p"], st["s"], v = js(st["p"], st["s"], x, y)
+                jax.block_until_ready(v)
+                times[k][0].append((time.process_time() - t0) / 8)
+                t0 = time.process_time()
+                st["p"], st["s"], v = jm(st["p"], st["s"], x, y)
+                jax.block_until_ready(v)
+                times[k][1].append((time.process_time() - t0) / 16)
+            t0 = time.process_time()
+            for _ in range(8):
+                tstep(xt, yt)
+            times["torch"][0].append((time.process_time() - t0) / 8)
+        ref = statistics.median(times["torch"][0])
+        for k, (a, b) in times.items():
+            r = {"model": name, "variant": k, "step_cpu_s": statistics.median(a), "torch_cpu_s": ref}
+            if b:
+                r["in_scan_cpu_s"] = statistics.median(b)
+            out.append(r)
+            print(
+                f"{name:9s} {k:34s} step {r['step_cpu_s'] * 1e3:7.2f} ms cpu"
+                + (f", in 16-step scan {r['in_scan_cpu_s'] * 1e3:7.2f} ms/step" if b else "")
+                + f", torch/this {ref / r['step_cpu_s']:.2f}x",
+                flush=True,
+            )
+    return out
+
+
+if __name__ == "__main__":
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.train")
+    ap.add_argument("--variants", action="store_true", help="CPU time of the LSTM train-step variants")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--models", default="lstm,sata_lstm")
+    a = ap.parse_args()
+    from benchmarks.common import set_threads
+
+    set_threads(a.threads)
+    if a.variants:
+        variants(tuple(a.models.split(",")))
+    else:
+        from benchmarks.common import markdown_table
+
+        print(markdown_table(run(quick=True, models=tuple(a.models.split(",")))))

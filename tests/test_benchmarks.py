@@ -96,3 +96,19 @@ def test_quick_rows_tiny(monkeypatch):
 def test_missing_suite_is_skipped(capsys):
     assert run.run_suites(["sysid_does_not_exist"], quick=True) == []
     assert "skipped" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["sata_lstm"])  # sata_b runs the same recurrence as lstm_regressor_b
+def test_custom_vjp_variant_gradients(name):
+    """The benchmark-local time-major LSTM with a hand-written VJP has autodiff's gradients."""
+    model = get_model(name, **TINY[name])
+    params = model.init(jax.random.key(3))
+    rng = np.random.default_rng(2)
+    x = jnp.asarray(rng.standard_normal((3, model.config.window, model.config.num_features), dtype=np.float32))
+    y = jnp.asarray(rng.standard_normal((3, len(model.targets)), dtype=np.float32))
+    fast = {"lstm": train.lstm_regressor_b, "sata_lstm": train.sata_b}[name]
+    rec = train.make_recurrence(2)
+    g_ref = jax.grad(lambda p: jnp.sum((jax.vmap(model.predict, (None, 0))(p, x) - y) ** 2))(params)
+    g_new = jax.grad(lambda p: jnp.sum((fast(p, x, rec) - y) ** 2))(params)
+    for path, a, b in zip(jax.tree_util.tree_leaves_with_path(g_ref), jax.tree.leaves(g_ref), jax.tree.leaves(g_new)):
+        np.testing.assert_allclose(b, a, atol=TOL, rtol=TOL, err_msg=f"{name}: d/d{jax.tree_util.keystr(path[0])}")
