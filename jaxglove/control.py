@@ -351,11 +351,11 @@ def pid_step(gains: PIDGains, cfg: PIDConfig, state: PIDState, target: jax.Array
         u = state.command + jnp.clip(raw - state.command, -step, step)
         return raw, jnp.clip(u, cfg.u_min, cfg.u_max)
 
-    integral = state.integral + e * dt
-    raw, u = output(integral)
-    # The output is limited (range or rate) and the error would push further: hold the integral.
-    held = ((raw > u) & (e > 0)) | ((raw < u) & (e < 0))
-    integral = jnp.where(held, state.integral, integral)
+    # The output is already limited (range or rate) without this step's integration and the error
+    # would push it further: hold the integral.
+    raw0, u0 = output(state.integral)
+    held = ((raw0 > u0) & (e > 0)) | ((raw0 < u0) & (e < 0))
+    integral = jnp.where(held, state.integral, state.integral + e * dt)
     raw, u = output(integral)
     return PIDState(integral, y_f, u), u
 
