@@ -188,10 +188,12 @@ def epoch_data(model: Any, seed: int = 0, synthetic: bool = False) -> tuple[np.n
 def _models(names: tuple[str, ...]) -> list[Any]:
     from jaxglove.nn import get_model
 
+    # JAXGLOVE_BENCH_UNROLL=k times every model with lax.scan unroll k (a sweep knob for the GPU).
+    over = {"unroll": int(os.environ["JAXGLOVE_BENCH_UNROLL"])} if os.environ.get("JAXGLOVE_BENCH_UNROLL") else {}
     out = []
     for name in names:
         try:
-            out.append(get_model(name))
+            out.append(get_model(name, **over))
         except Exception as e:  # noqa: BLE001 - a model not written yet is skipped, not a crash
             print(f"[train] skipping {name}: {type(e).__name__}: {e}", file=sys.stderr)
     return out
@@ -225,7 +227,8 @@ def bench_step(model: Any, quick: bool, batch: int = BATCH, seed: int = 0) -> di
     j_s, t_s = paired_median(
         (jfn, jax_sync), (lambda: tstep(xt, yt), lambda _: torch_sync(dev)), repeats=repeats, warmup=3, min_time=min_time
     )
-    return row(f"train_step/{model.name}", j_s, "torch eager", t_s, note=f"B={batch}, T={model.config.window}")
+    note = f"B={batch}, T={model.config.window}, unroll={getattr(model.config, 'unroll', 1)}"
+    return row(f"train_step/{model.name}", j_s, "torch eager", t_s, note=note)
 
 
 def _library_epoch(model: Any, opt: optax.GradientTransformation) -> Callable | None:
