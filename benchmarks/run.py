@@ -17,8 +17,12 @@ import traceback
 SUITES = ("train", "infer", "plant", "sweep", "sysid")
 
 
-def run_suites(suites: list[str], quick: bool) -> list[dict]:
-    """Rows of every suite in order; missing or failing suites are reported on stderr."""
+def run_suites(suites: list[str], quick: bool, on_rows=None) -> list[dict]:
+    """Rows of every suite in order; missing or failing suites are reported on stderr.
+
+    ``on_rows(rows)`` is called with all rows so far after each suite (the CLI rewrites the JSON file,
+    so a long run that is stopped keeps the finished suites).
+    """
     from benchmarks.common import ROW_KEYS
 
     rows: list[dict] = []
@@ -43,12 +47,14 @@ def run_suites(suites: list[str], quick: bool) -> list[dict]:
                 print(f"[run] suite '{suite}': row {r.get('name')} lacks {missing}", file=sys.stderr)
         print(f"[run] suite '{suite}': {len(out)} rows in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
         rows.extend(out)
+        if on_rows is not None:
+            on_rows(rows)
     return rows
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.run", description=__doc__.splitlines()[0])
-    p.add_argument("--suite", default=",".join(SUITES), help=f"comma-separated suites (default: {','.join(SUITES)})")
+    p.add_argument("--suite", default=",".join(SUITES), help=f"comma-separated suites, modules benchmarks/<suite>.py (default: {','.join(SUITES)})")
     p.add_argument("--quick", action="store_true", help="small repeats; epochs timed in part and extrapolated")
     p.add_argument("--json", metavar="OUT.json", help="write the rows here")
     p.add_argument(
@@ -57,9 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = p.parse_args(argv)
     suites = [s.strip() for s in args.suite.split(",") if s.strip()]
-    unknown = [s for s in suites if s not in SUITES]
-    if unknown:
-        print(f"[run] unknown suite(s) {unknown}; known: {', '.join(SUITES)}", file=sys.stderr)
+    bad = [s for s in suites if not s.isidentifier() or s in ("run", "common", "torch_ref")]
+    if bad:
+        print(f"[run] not a suite: {bad}; suites: {', '.join(SUITES)} (or any benchmarks/<suite>.py)", file=sys.stderr)
         return 2
 
     from benchmarks.common import set_threads
@@ -68,10 +74,13 @@ def main(argv: list[str] | None = None) -> int:
     from benchmarks.common import device_name, markdown_table
 
     print(f"[run] device: {device_name()}; quick={args.quick}; threads={args.threads or 'default'}", file=sys.stderr)
-    rows = run_suites(suites, args.quick)
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(rows, f, indent=1)
+    def write(rows: list[dict]) -> None:
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump(rows, f, indent=1)
+
+    rows = run_suites(suites, args.quick, write)
+    write(rows)
     print(markdown_table(rows))
     return 0
 
