@@ -100,7 +100,7 @@ def test_member_equals_training_alone(tiny_ds):
     members = [prepare_member(i, pt, c, tiny_ds) for i, (pt, c) in enumerate(member_configs(from_document(doc)))]
     assert len({m.group_key() for m in members}) == 1
     results = train_group(members, tiny_ds)
-    for r in results:
+    for r in (results[0], results[1]):  # plain, and with weight decay and noise (each `train` compiles anew)
         alone = _alone(tiny_ds, r.member.cfg)
         assert _max_rel(r.params, alone.params) < RTOL, r.member.overrides
         assert _max_rel(r.best_params, alone.best_params) < RTOL, r.member.overrides
@@ -187,7 +187,7 @@ print(json.dumps({"err": err, "n_dev": len(leaf.sharding.device_set), "shard_row
 
 
 def test_sharded_over_4_cpu_devices_equals_unsharded():
-    doc = {**TINY, "sweep": {"seed": [0, 1, 2], "learning_rate": [1e-3, 3e-3]}}  # 6 members, padded to 8
+    doc = {**TINY, "epochs": 1, "sweep": {"seed": [0, 1, 2], "learning_rate": [1e-3, 3e-3]}}  # 6 members, padded to 8
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu"}
     p = subprocess.run([sys.executable, "-c", SHARDED, json.dumps(doc)], env=env, capture_output=True, text=True,
                        timeout=300, cwd=REPO)

@@ -157,11 +157,21 @@ class SweepFns(NamedTuple):
     epoch: Callable  # (params, opt_state, h, norm, epoch, x, y, ends [M, W]) -> (params, opt_state, loss [M])
     val: Callable  # (params, norm, w [M, Y], x, y, ends [M, nb, b], mask) -> [M]
     select: Callable  # (mask [M], new, old) -> tree: new where mask else old
+    width: int | None  # members vmapped together (None: all)
 
 
 @functools.lru_cache(maxsize=32)
-def sweep_fns(model_name: str, model_config: Any, batch_size: int, window: int, noise: bool) -> SweepFns:
-    """Builds (and caches) the vmapped, jitted functions of a group."""
+def sweep_fns(model_name: str, model_config: Any, batch_size: int, window: int, noise: bool,
+              width: int | None = None) -> SweepFns:
+    """Builds (and caches) the vmapped, jitted functions of a group.
+
+    Args:
+      model_name, model_config: the group's model.
+      batch_size, window, noise: the group's static training settings.
+      width: members vmapped together in the epoch; None: all of them (one vmap, the GPU default);
+        ``k``: ``lax.map`` over chunks of ``k`` vmapped members inside the same compiled program
+        (``1``: members one after another, for CPUs where batched small matmuls lose to plain ones).
+    """
     from jaxglove.nn import get_model
 
     model = get_model(model_name, config=model_config)
@@ -171,13 +181,21 @@ def sweep_fns(model_name: str, model_config: Any, batch_size: int, window: int, 
         params = model.init(init_key(seed))
         return params, tx0.init(params)
 
-    epoch = jax.vmap(member_epoch_fn(model, batch_size, window, noise), in_axes=(0, 0, 0, 0, None, None, None, 0))
+    member = member_epoch_fn(model, batch_size, window, noise)
+    if width is None:
+        epoch = jax.vmap(member, in_axes=(0, 0, 0, 0, None, None, None, 0))
+    else:
+        def epoch(params, opt_state, h, norm, epoch_index, x, y, ends):
+            def one(a):
+                return member(a[0], a[1], a[2], a[3], epoch_index, x, y, a[4])
+
+            return jax.lax.map(one, (params, opt_state, h, norm, ends), batch_size=None if width == 1 else width)
     val = jax.vmap(member_val_fn(model, window), in_axes=(0, 0, 0, None, None, 0, 0))
 
     def select(mask, new, old):
         return jax.tree.map(lambda a, b: jnp.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), new, old)
 
-    return SweepFns(jax.jit(jax.vmap(init_one)), jax.jit(epoch, donate_argnums=(0, 1)), jax.jit(val), jax.jit(select))
+    return SweepFns(jax.jit(jax.vmap(init_one)), jax.jit(epoch, donate_argnums=(0, 1)), jax.jit(val), jax.jit(select), width)
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -259,10 +259,11 @@ def plot_heatmap(res: dict, path: Path) -> None:
         for i in range(len(vb)):
             for j in range(len(va)):
                 if np.isfinite(grid[i, j]):
-                    ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=7, color="w")
+                    bright = grid[i, j] > np.nanmean(grid)
+                    ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=7, color="k" if bright else "w")
     if a == "object_stiffness":
         soft = [o["stiffness_mean"] for n, o in sata.OBJECTS.items() if n in sata.MAIN_OBJECTS and not o["rigid"]]
-        ax.set_title(f"{res['model']}: force RMSE across the plant grid (training objects {min(soft):g}-{max(soft):g} N/m + rigid)")
+        ax.set_title(f"{res['model']}: force RMSE over the plant grid\n(training objects {min(soft):g}-{max(soft):g} N/m + rigid)", fontsize=9)
     else:
         ax.set_title(f"{res['model']}: force RMSE across the plant grid")
     fig.tight_layout()
