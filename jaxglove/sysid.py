@@ -309,7 +309,7 @@ def build_problem(
     trial_ids: Sequence[int],
     *,
     channels: Sequence[str] | None = None,
-    scale: str | dict = "noise",
+    scale: str | dict = "std",
 ) -> Problem:
   """Assemble the least-squares problem of some trials (host; numpy in, pytree out).
 
@@ -318,10 +318,11 @@ def build_problem(
     names: Physical parameter names to fit (``fittable_params``).
     trial_ids: Trials to fit (indices into the dataset).
     channels: Residual channels (default: every ``RESIDUAL_CHANNELS`` entry in the data).
-    scale: ``"noise"`` (default: a robust noise estimate from second differences, floored at 1 % of
-      the std, i.e. maximum-likelihood weights for white sensor noise), ``"std"`` (each channel's
-      standard deviation over the fitted samples: equal weight per channel, more robust to model
-      error in the precise channels) or a dict channel -> scale.
+    scale: ``"std"`` (default: each channel's standard deviation over the fitted samples, equal
+      weight per channel), ``"noise"`` (a robust noise estimate from second differences, floored at
+      1 % of the std: maximum-likelihood weights for white noise, but the cost then follows the
+      precise channels' sharp stick-slip and contact transitions and LM stalls in a poor minimum;
+      see docs/sysid.md) or a dict channel -> scale.
 
   Returns:
     A `Problem`.
@@ -885,7 +886,7 @@ def fit(
     split: str | None = None,
     objects: Sequence[str] | None = None,
     channels: Sequence[str] | None = None,
-    scale: str | dict = "noise",
+    scale: str | dict = "std",
     init: dict[str, float] | None = None,
     spread: float = 0.3,
     seed: int = 0,
@@ -907,7 +908,7 @@ def fit(
     split: Only trials of this split (None: all).
     objects: Only trials of these objects.
     channels: Residual channels (default: all simulated sensor channels in the data).
-    scale: Per-channel residual scale (``"noise"``, ``"std"`` or dict; see `build_problem`).
+    scale: Per-channel residual scale (``"std"``, ``"noise"`` or dict; see `build_problem`).
     init: label or name -> first starting value (default: the variant's ``default_params``).
     spread: Relative perturbation of the other starts.
     seed: Seed of the perturbed starts.
