@@ -33,6 +33,7 @@ def add_parser(subparsers) -> None:
                    "report them against the hand-tuned ones")
     p.add_argument("--tune-steps", type=int, default=12, help="Adam steps of --tune (default 12)")
     p.add_argument("--tune-horizon", type=float, default=3.0, help="seconds of the rollout --tune differentiates")
+    p.add_argument("--tune-lr", type=float, default=0.05, help="Adam step on the log-gains (default 0.05)")
     p.add_argument("--tune-mode", choices=("forward", "reverse"), default="forward",
                    help="forward: jax.jacfwd, 3 tangents (default; compiles in minutes); reverse: jax.grad "
                    "(works, the glove has no constraint rows, but its XLA compile is much slower on CPU)")
@@ -123,7 +124,8 @@ def _tune(args, run, obj, target, hold, hand):
                             pid=control.PID_CONFIGS[run.variant])
     gains, hist = control.tune_gains(spec, control.object_params(run.variant, obj), run.params,
                                      control.PIDGains(*map(jnp.float32, hand)), tgt, th,
-                                     jax.random.key(args.seed + 1), steps=args.tune_steps, mode=args.tune_mode)
+                                     jax.random.key(args.seed + 1), steps=args.tune_steps, mode=args.tune_mode,
+                                     learning_rate=args.tune_lr)
     return tuple(float(v) for v in gains), hist
 
 
