@@ -125,7 +125,9 @@ def linear_actuator_step(
 
 
 def _smooth_ramp(t: jax.Array, t0: float, duration: float) -> jax.Array:
-  """0 before t0, 1 after t0 + duration, a raised-cosine in between (dimensionless)."""
+  """0 before t0, 1 after t0 + duration, a raised-cosine in between (a step if duration <= 0)."""
+  if duration <= 0:
+    return jnp.where(t >= t0, 1.0, 0.0)
   u = jnp.clip((t - t0) / duration, 0.0, 1.0)
   return 0.5 - 0.5 * jnp.cos(jnp.pi * u)
 

@@ -104,7 +104,7 @@ _TABLE: dict[str, tuple[str, tuple[float, float], str, float, float]] = {
     "motor_viscous": ("N s/m", (0.0, 500.0), "gearbox viscous friction in wire coordinates",
                       60.0, 60.0),
     "current_limit": ("A", (0.05, 2.0), "motor driver current limit (sets the stall tension)",
-                      0.3, 0.3),
+                      0.33, 0.33),
     "position_gain": ("A/m", (10.0, 5000.0), "position loop proportional gain", 400.0, 400.0),
     "velocity_gain": ("A s/m", (0.0, 100.0), "position loop derivative gain", 12.0, 12.0),
     # BT linear actuators
