@@ -36,7 +36,7 @@ def _make_run(root: Path, model: dict) -> Path:
     from jaxglove.train import train
     from jaxglove.train.synthetic import synthetic_dataset
 
-    nf = model.get("num_features", 7)
+    nf = model.get("num_features", 8 if model["name"] == "bt_lstm" else 7)
     ds = synthetic_dataset(n_objects=2, trials_per_object=2, test_per_object=1, length=45, num_features=nf)
     run_dir = root / model["name"]
     train(ds, model=model, run_dir=run_dir, epochs=1, batch_size=16)
