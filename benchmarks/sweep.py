@@ -7,8 +7,10 @@ normalisation and shuffle), one call per epoch for all members. Peer ``sequentia
 engineer's jitted epoch (`jaxglove.train.loop.make_epoch_fn`, compiled once per member config as
 `jaxglove.train.train` does), called for each member in turn, on the same device, in the same process.
 Both sides donate their buffers; timed in alternation (`benchmarks.common.paired_median`);
-``ratio = peer_s / jaxglove_s`` is the throughput gain of the sweep. The row also reports the
-member-chunk width the sweep used (``vmap_width``; see docs/sweep.md).
+``ratio = peer_s / jaxglove_s`` is the throughput gain of the sweep. The sweep uses its default
+member-chunk width (`jaxglove.sweep.models.default_width`: all members in one vmap on GPUs; on a
+single CPU device one member at a time, unrolled in the one program), reported as ``vmap_width``.
+``python -m benchmarks.sweep [--quick] [--width K|all]`` times another width.
 """
 
 from __future__ import annotations
@@ -92,8 +94,10 @@ def _bench(n_members: int, hidden: int, steps: int, repeats: int, width=None) ->
 
 def run(quick: bool) -> list[dict]:
     """Rows ``sweep_n<N>/lstm`` (see the module docstring)."""
-    n, hidden, steps, repeats = (8, 32, 16, 3) if quick else (32, 100, 64, 5)
-    r = _bench(n, hidden, steps, repeats)
+    from jaxglove.sweep.models import default_width
+
+    n, hidden, steps, repeats = (8, 32, 16, 5) if quick else (32, 100, 64, 5)
+    r = _bench(n, hidden, steps, repeats, default_width())
     return [row(f"sweep_n{n}/lstm", r["jaxglove_s"], "sequential", r["peer_s"], members=n,
                 model=f"lstm 2x{hidden}, T={WINDOW}, B={BATCH}", steps_per_epoch=steps, vmap_width=r["vmap_width"],
                 note="seconds per epoch of all members")]
@@ -105,5 +109,10 @@ if __name__ == "__main__":
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--width", default=None, help="members vmapped together: an integer or 'all' (default: automatic)")
     args = ap.parse_args()
-    print(json.dumps(run(args.quick), indent=1))
+    if args.width is None:
+        print(json.dumps(run(args.quick), indent=1))
+    else:
+        n, hidden, steps, repeats = (8, 32, 16, 5) if args.quick else (32, 100, 64, 5)
+        print(json.dumps(_bench(n, hidden, steps, repeats, None if args.width == "all" else int(args.width)), indent=1))

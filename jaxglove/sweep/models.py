@@ -169,8 +169,9 @@ def sweep_fns(model_name: str, model_config: Any, batch_size: int, window: int, 
       model_name, model_config: the group's model.
       batch_size, window, noise: the group's static training settings.
       width: members vmapped together in the epoch; None: all of them (one vmap, the GPU default);
-        ``k``: ``lax.map`` over chunks of ``k`` vmapped members inside the same compiled program
-        (``1``: members one after another, for CPUs where batched small matmuls lose to plain ones).
+        ``k``: chunks of ``k`` vmapped members, unrolled side by side in the same compiled program
+        (``1``: every member its own unbatched computation, for CPUs where batched small matmuls
+        lose to plain ones; compile time grows with the number of chunks).
     """
     from jaxglove.nn import get_model
 
@@ -185,11 +186,24 @@ def sweep_fns(model_name: str, model_config: Any, batch_size: int, window: int, 
     if width is None:
         epoch = jax.vmap(member, in_axes=(0, 0, 0, 0, None, None, None, 0))
     else:
-        def epoch(params, opt_state, h, norm, epoch_index, x, y, ends):
-            def one(a):
-                return member(a[0], a[1], a[2], a[3], epoch_index, x, y, a[4])
+        many = jax.vmap(member, in_axes=(0, 0, 0, 0, None, None, None, 0))
 
-            return jax.lax.map(one, (params, opt_state, h, norm, ends), batch_size=None if width == 1 else width)
+        def epoch(params, opt_state, h, norm, epoch_index, x, y, ends):
+            # Chunks unrolled at trace time: width 1 gives plain (unbatched) matmuls, which XLA:CPU
+            # hands to Eigen, where batched dots of small matrices get a slower loop.
+            m = ends.shape[0]
+            outs = []
+            for lo in range(0, m, width):
+                hi = min(lo + width, m)
+                args = jax.tree.map(lambda a: a[lo:hi], (params, opt_state, h, norm, ends))
+                if outs:  # one chunk after another (no oversubscription of the intra-op threads)
+                    args, _ = jax.lax.optimization_barrier((args, outs[-1]))
+                if hi - lo == 1:
+                    sq = jax.tree.map(lambda a: a[0], args)
+                    outs.append(jax.tree.map(lambda a: a[None], member(*sq[:4], epoch_index, x, y, sq[4])))
+                else:
+                    outs.append(many(*args[:4], epoch_index, x, y, args[4]))
+            return jax.tree.map(lambda *a: jnp.concatenate(a, axis=0), *outs)
     val = jax.vmap(member_val_fn(model, window), in_axes=(0, 0, 0, None, None, 0, 0))
 
     def select(mask, new, old):
@@ -298,8 +312,19 @@ def _stack(values, dtype):
     return np.asarray(np.stack([np.asarray(v, dtype) for v in values]), dtype)
 
 
+def default_width(mesh=None) -> int | None:
+    """Members vmapped together by default: all (None) on accelerators or with a mesh; on a single
+    CPU device `CPU_WIDTH` (batched small matmuls are slower than plain ones on XLA:CPU)."""
+    if mesh is None and jax.devices()[0].platform == "cpu":
+        return CPU_WIDTH
+    return None
+
+
+CPU_WIDTH = 1
+
+
 def train_group(members: Sequence[Member], dataset: Dataset, mesh=None, progress_fn: ProgressFn | None = None,
-                timings: dict | None = None) -> list[MemberResult]:
+                timings: dict | None = None, width: int | None | str = None) -> list[MemberResult]:
     """Trains the members of one group in one compiled program (vmapped, sharded over ``mesh``).
 
     Args:
@@ -308,6 +333,7 @@ def train_group(members: Sequence[Member], dataset: Dataset, mesh=None, progress
       mesh: a `jax.sharding.Mesh` over which the member axis is sharded (None: one device).
       progress_fn: called after every epoch with ``{epoch, epochs, train_loss [M], val_loss [M]}``.
       timings: filled with ``first_epoch_s`` (compile + run) and ``train_s``.
+      width: members vmapped together (`sweep_fns`); ``"auto"``: `default_width`.
 
     Returns:
       One `MemberResult` per member, in order.
@@ -318,7 +344,11 @@ def train_group(members: Sequence[Member], dataset: Dataset, mesh=None, progress
     idx = S.pad_index(n_real, mesh)
     mem = [members[i] for i in idx]
     noise = any(m.cfg.noise_std > 0 for m in members)
-    fns = sweep_fns(net.name, net.config, cfg0.batch_size, m0.window, noise)
+    if width == "auto":
+        width = default_width(mesh)
+    if width is not None and (width >= len(mem) or mesh is not None):
+        width = None  # a mesh shards the full vmap; chunks would not follow the sharding
+    fns = sweep_fns(net.name, net.config, cfg0.batch_size, m0.window, noise, width)
 
     x_raw, y_raw = select_channels(dataset, m0.input_names, net.targets)
     x, y = S.replicate((jnp.asarray(x_raw), jnp.asarray(y_raw)), mesh)
@@ -501,7 +531,8 @@ def run_sweep(
             info = {"index": gi, "members": [m.index for m in g], "model": g[0].cfg.model_name,
                     "static": {"model": g[0].cfg.model, "batch_size": g[0].cfg.batch_size, "epochs": g[0].cfg.epochs,
                                "train_windows": len(g[0].train_ends), "val_windows": len(g[0].val_ends)},
-                    "devices": 1 if mesh is None else int(mesh.devices.size)}
+                    "devices": 1 if mesh is None else int(mesh.devices.size),
+                    "vmap_width": spec.vmap_width if spec.vmap_width is not None else default_width(mesh)}
             if bar is not None:
                 bar.set_description(f"sweep group {gi + 1}/{len(groups)} ({len(g)} x {g[0].cfg.model_name})")
             if g[0].net.trainable:
@@ -512,7 +543,8 @@ def run_sweep(
                         _bar.update(1)
                         _bar.set_postfix({"loss": f"{np.nanmean(rec['train_loss']):.4g}"}, refresh=False)
 
-                for r in train_group(g, dataset, mesh, prog, timings):
+                w = spec.vmap_width if spec.vmap_width is not None else "auto"
+                for r in train_group(g, dataset, mesh, prog, timings, w):
                     results[r.member.index] = r
                 info.update({k: round(v, 3) for k, v in timings.items()})
             else:

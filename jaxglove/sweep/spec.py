@@ -12,6 +12,7 @@ naming one, plus overrides) with a ``[sweep]`` table whose values are lists::
     learning_rate = [1e-3, 3e-3]
     model.window = [20, 40, 60]    # dotted keys reach into [model]
     mode = "grid"                  # "grid" (product, default) or "zip" (lists of equal length)
+    vmap_width = 4                 # optional: members vmapped together (default: automatic)
 
 and/or a ``[plant]`` table for a plant sweep (see `jaxglove.sweep.plant`). Everything here is plain
 host code on dicts.
@@ -41,6 +42,8 @@ class SweepSpec:
       axes: swept dotted key -> list of values, in file order.
       mode: ``"grid"`` or ``"zip"``.
       plant: the ``[plant]`` table (empty: no plant sweep).
+      vmap_width: members vmapped together (``[sweep] vmap_width``; None: automatic, see
+        `jaxglove.sweep.models.default_width`).
     """
 
     path: Path | None
@@ -48,6 +51,7 @@ class SweepSpec:
     axes: dict
     mode: str = "grid"
     plant: dict = dataclasses.field(default_factory=dict)
+    vmap_width: int | None = None
 
     def points(self) -> list[dict]:
         """Each member's overrides (dotted key -> value), in member order (last axis fastest)."""
@@ -145,6 +149,9 @@ def from_document(doc: Mapping[str, Any], path: Path | None = None, _depth: int 
         doc = merge(parent.base, doc)
     sweep = dict(sweep)
     mode = sweep.pop("mode", "grid")
+    width = sweep.pop("vmap_width", None)
+    if width is not None and (isinstance(width, bool) or not isinstance(width, int) or width < 1):
+        raise ConfigError(f"sweep.vmap_width: expected an integer >= 1, got {width!r}")
     if mode not in MODES:
         raise ConfigError(f"sweep.mode: expected one of {', '.join(MODES)}, got {mode!r}")
     axes = flatten(sweep)
@@ -154,7 +161,7 @@ def from_document(doc: Mapping[str, Any], path: Path | None = None, _depth: int 
     if mode == "zip" and len({len(v) for v in axes.values()}) > 1:
         lens = ", ".join(f"{k}: {len(v)}" for k, v in axes.items())
         raise ConfigError(f"sweep: mode 'zip' needs lists of one length ({lens})")
-    return SweepSpec(path=path, base=doc, axes=axes, mode=mode, plant=dict(plant))
+    return SweepSpec(path=path, base=doc, axes=axes, mode=mode, plant=dict(plant), vmap_width=width)
 
 
 def load_spec(path: str | Path) -> SweepSpec:
