@@ -452,7 +452,7 @@ def variants(models: tuple[str, ...] = ("lstm", "sata_lstm"), unrolls: tuple[int
             fns[k] = (js, jm, st)
         tm = torch_ref.build(name, base.config).from_jax(base.init(jax.random.key(0))).train()
         tstep = torch_train_step(tm, base.loss_weights)
-        xt, yt = torch.from_numpy(np.asarray(x)), torch.from_numpy(np.asarray(y))
+        xt, yt = torch.from_numpy(np.array(x)), torch.from_numpy(np.array(y))
         for _ in range(3):
             tstep(xt, yt)
         times: dict[str, list[list[float]]] = {k: [[], []] for k in fns}
