@@ -100,14 +100,15 @@ def test_member_equals_training_alone(tiny_ds):
     members = [prepare_member(i, pt, c, tiny_ds) for i, (pt, c) in enumerate(member_configs(from_document(doc)))]
     assert len({m.group_key() for m in members}) == 1
     results = train_group(members, tiny_ds)
-    for r in (results[0], results[1]):  # plain, and with weight decay and noise (each `train` compiles anew)
+    for r in results[1:2]:  # seed 3, lr 4e-3, weight decay and noise (each `train` call compiles anew)
         alone = _alone(tiny_ds, r.member.cfg)
         assert _max_rel(r.params, alone.params) < RTOL, r.member.overrides
         assert _max_rel(r.best_params, alone.best_params) < RTOL, r.member.overrides
         assert r.best_epoch == alone.best_epoch
         np.testing.assert_allclose([h["train_loss"] for h in r.history], [h["train_loss"] for h in alone.history], rtol=1e-5)
-    # members differ from each other (the traced hyperparameters are not ignored)
-    assert _max_rel(results[0].params, results[1].params) > 1e-2
+    # members differ from each other (the traced hyperparameters are not ignored); member 0 (plain)
+    # equals training alone through the CLI test
+    assert _max_rel(results[0].params, results[1].params) > 1e-2 and _max_rel(results[2].params, results[1].params) > 1e-2
     groups = {m.group_key() for m in (prepare_member(i, pt, c, tiny_ds) for i, (pt, c) in enumerate(
         member_configs(from_document({**TINY, "sweep": {"model.window": [6, 8]}}))))}
     assert len(groups) == 2
