@@ -132,6 +132,8 @@ def run(quick: bool = True) -> list[dict]:
         "rel_error": err(ex),
         "peer_rel_error": err(fd),
     }
+    row["note"] = (f"LM iterations {ex.iterations} (exact) vs {fd.iterations} (FD) to cost {target:.4g}; "
+                   f"per evaluation {row['s_per_iteration']:.2f} s vs {row['peer_s_per_iteration']:.2f} s")
     return [row]
 
 
