@@ -32,7 +32,8 @@ TRUE = {"mu": 0.15, "tendon_stiffness": 3000.0, "object_stiffness": 1200.0, "obj
 START = {"mu": 0.12, "tendon_stiffness": 2400.0, "object_stiffness": 1500.0, "object_damping": 6.0}
 TIMING = {"start_s": 0.1, "grasp_s": 0.5, "hold_s": 0.25, "release_s": 0.4, "rest_s": 0.05}
 THETAS = (0.0, 1.5, 3.0, 4.5)
-PHASES = ({}, {"grasp_s": 0.3, "hold_s": 0.45}, {}, {"grasp_s": 0.3, "hold_s": 0.45})  # = tests/test_sysid.py
+# two fast closings (0.3 s); tests/test_sysid.py uses the dataset's 0.5 s closings in all four trials
+PHASES = ({}, {"grasp_s": 0.3, "hold_s": 0.45}, {}, {"grasp_s": 0.3, "hold_s": 0.45})
 
 
 def _noise(sim, channels, rng):
