@@ -197,3 +197,34 @@ def test_sharded_over_4_cpu_devices_equals_unsharded():
     assert out["n_dev"] == 4 and out["rows"] == 8 and out["shard_rows"] == [2, 2, 2, 2], out
     assert "batch" in out["spec"]
     assert out["err"] < 1e-6, out
+
+
+PLANT_SHARDED = r"""
+import json
+import jax, numpy as np
+assert len(jax.devices()) == 4
+from jaxglove.sweep import sharding as S
+from jaxglove.sweep.plant import grid_points, simulate_points, trial_command
+cmd = trial_command({"start_s": 0.02, "grasp_s": 0.03, "hold_s": 0.01, "release_s": 0.01, "rest_s": 0.01})
+pts = grid_points({"object_stiffness": [200.0, 5000.0, 1000.0], "mu": [0.12]})
+ch = ("force_true", "flex_tension")
+dev = simulate_points(pts, cmd, 0, S.device_mesh(), channels=ch, on_device=True)
+plain = simulate_points(pts, cmd, 0, None, channels=ch)
+f = dev["force_true"]
+err = max(float(np.max(np.abs(np.asarray(dev[c])[:3] - plain[c]))) for c in ch)
+print(json.dumps({"err": err, "n_dev": len(f.sharding.device_set), "rows": f.shape[0],
+                  "shard_rows": [s.data.shape[0] for s in f.addressable_shards],
+                  "differ": float(np.max(np.abs(plain["flex_tension"][0] - plain["flex_tension"][1])))}))
+"""
+
+
+@pytest.mark.skipif(not os.environ.get("JAXGLOVE_SLOW_TESTS"), reason="two MJX compiles, about 2 min on 2 cores: "
+                    "set JAXGLOVE_SLOW_TESTS=1")
+def test_plant_points_sharded_over_4_cpu_devices_equal_unsharded():
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu"}
+    p = subprocess.run([sys.executable, "-c", PLANT_SHARDED], env=env, capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert p.returncode == 0, p.stderr[-3000:]
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    assert out["n_dev"] == 4 and out["rows"] == 4 and out["shard_rows"] == [1, 1, 1, 1], out
+    assert out["err"] <= 1e-5 * 50, out  # N; float32 plant, same program partitioned
+    assert out["differ"] > 0, out  # the grid points are not all the same trial

@@ -90,11 +90,13 @@ def batched_rollout(variant: str = "sata"):
 
 
 def simulate_points(points: list[dict], command: np.ndarray, seed: int = 0, mesh: Any = "auto",
-                    variant: str = "sata", channels: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+                    variant: str = "sata", channels: tuple[str, ...] | None = None,
+                    on_device: bool = False) -> dict[str, Any]:
     """Simulates one trial per grid point in one vmapped call, the point axis sharded over ``mesh``.
 
     Returns:
-      channel -> ``[P, S]`` numpy arrays (all of the plant's channels, or ``channels``).
+      channel -> ``[P, S]`` numpy arrays (all of the plant's channels, or ``channels``); with
+      ``on_device`` the (sharded) jax arrays, the point axis still padded to a multiple of the devices.
     """
     from jaxglove.plant import glove
 
@@ -117,6 +119,8 @@ def simulate_points(points: list[dict], command: np.ndarray, seed: int = 0, mesh
     cmd = S.replicate(jnp.asarray(command, jnp.float32), mesh)
     out = batched_rollout(variant)(params, theta, keys, cmd)
     keep = channels if channels is not None else tuple(out)
+    if on_device:
+        return {c: out[c] for c in keep}
     return {c: np.asarray(out[c])[:n] for c in keep}
 
 
