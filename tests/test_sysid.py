@@ -253,7 +253,8 @@ def test_exact_jacobian_matches_central_differences(recovery):
     "mu", "tendon_stiffness", "object_stiffness",
     pytest.param("object_damping", marks=pytest.mark.xfail(
         reason="weakly identifiable from these trials: c/k ~ 7 ms, so c*ddelta/dt is ~1 % of the "
-               "contact force at 100 Hz (see docs/sysid.md); ~10 % error measured", strict=False)),
+               "contact force at 100 Hz (see docs/sysid.md); 2.1 % (10 % after fewer iterations) measured",
+        strict=False)),
 ])
 def test_recovers_parameter_within_two_percent(recovery, name):
   res = recovery["res"]
