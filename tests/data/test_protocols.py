@@ -95,7 +95,20 @@ def test_sata_full_protocol_counts_and_metadata(fake_plant):
         for i in ids[:5]:
             assert np.all(ds.y[ds.trial_slice(i), k_col] == np.float32(ds.trials[i].meta["stiffness"]))
     rigid = [ds.trials[i] for i in ds.trial_indices(objects=["O7"])]
-    assert all(t.meta["rigid"] and t.meta["stiffness"] == sata.RIGID_STIFFNESS for t in rigid)
+    # O7: the plant's rigid contact stiffness, labelled RIGID_LABEL (stiffest class, not 2e4).
+    assert all(t.meta["rigid"] and t.meta["stiffness"] == sata.RIGID_LABEL for t in rigid)
+    assert all(t.meta["contact_stiffness"] == sata.RIGID_STIFFNESS for t in rigid)
+    assert sata.RIGID_LABEL > max(v["stiffness_mean"] for v in sata.OBJECTS.values() if not v["rigid"])
+    for i in ds.trial_indices(objects=["O7"])[:3]:
+        assert np.all(ds.y[ds.trial_slice(i), k_col] == np.float32(sata.RIGID_LABEL))
+    soft = [t for t in ds.trials if not t.meta["rigid"]]
+    assert all(t.meta["contact_stiffness"] == t.meta["stiffness"] for t in soft)
+    # Per-trial placement jitter and wearer's hand stiffness, around their nominal values.
+    spans = np.array([t.meta["span"] for t in ds.trials])
+    assert abs(spans.mean() - 0.05) < 0.5e-3 and 0.6 * sata.PLACEMENT_STD < spans.std() < 1.4 * sata.PLACEMENT_STD
+    hands = np.array([t.meta["hand_stiffness"] for t in ds.trials]) / ds.meta["plant"]["hand_stiffness"]
+    assert abs(hands.mean() - 1.0) < 0.03 and 0.6 * sata.HAND_STIFFNESS_REL_STD < hands.std() < 1.4 * sata.HAND_STIFFNESS_REL_STD
+    assert hands.min() >= 0.5 and hands.max() <= 1.5
     assert not any(ds.trials[i].meta["rigid"] for i in ds.trial_indices(objects=["O3"]))
     assert ds.meta["objects"]["O2"]["stiffness_mean"] == 683.0
     # Differences in time per sample, first sample 0.

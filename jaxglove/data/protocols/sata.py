@@ -23,11 +23,19 @@ Splits and counts (full / ``quick``):
   FSR offset + N(0, 0.1 N); and its own noise realisations. The values used are in
   ``meta["repeat_plant"]``.
 
-Per trial: the object's stiffness is drawn from N(mean, std) of Table I (O7, rigid PLA: the plant's
-rigid contact stiffness ``jaxglove.plant.objects.RIGID_STIFFNESS``, std 0); the object is placed
-with a jitter of N(0, 1 mm) along the grasp direction (``object_span``). Metadata per trial:
-``stiffness`` (N/m, float32-rounded, = the ``stiffness`` target), ``rigid``, ``span`` (m), and
-``reassembled`` for ``repeat``.
+Per trial: the object's stiffness is drawn from N(mean, std) of Table I. O7 (rigid PLA) is simulated
+with the plant's rigid contact stiffness ``jaxglove.plant.objects.RIGID_STIFFNESS`` (std 0) but
+labelled ``RIGID_LABEL`` (5000 N/m) in the ``stiffness`` target: Table I gives no number ("Rigid"),
+and 2.5x the stiffest silicone keeps O7 the stiffest class without squeezing O1-O6 into a fraction
+of the normalised target's spread. Variability the actuator side does not observe (the real
+glove's trial-to-trial scatter): the object is placed against the thumb guard with a jitter of
+N(0, ``PLACEMENT_STD`` = 1 mm) along the grasp direction (``object_span``), and the wearer's passive
+finger stiffness is ``hand_stiffness`` x (1 + N(0, ``HAND_STIFFNESS_REL_STD`` = 0.2)) (clipped to
+[0.5, 1.5]; muscle tone and finger posture in the glove change between trials), so the same
+actuator signals map to different fingertip forces from trial to trial. Metadata per trial:
+``stiffness`` (N/m, float32-rounded, = the ``stiffness`` target), ``contact_stiffness`` (N/m, the
+plant's), ``rigid``, ``span`` (m), ``hand_stiffness`` (N m/rad), and ``reassembled`` for
+``repeat``.
 
 Channels (SATA Table II): inputs ``ext_tension_middle``, ``ext_tension_index``, ``flex_tension``
 (N, drive-side load cells), ``encoder`` (m of flexion wire pulled in at the spool), ``current`` (A,
@@ -60,8 +68,14 @@ RATE_HZ = 100.0
 WINDOW = 40
 VARIANT = "sata"
 
-#: Rigid PLA stand-in (N/m); = ``jaxglove.plant.objects.RIGID_STIFFNESS`` (checked in the tests).
+#: Rigid PLA stand-in (N/m): the plant's contact stiffness of O7; = ``jaxglove.plant.objects.RIGID_STIFFNESS``
+#: (checked in the tests).
 RIGID_STIFFNESS = 2.0e4
+#: The ``stiffness`` *label* (target) of the rigid O7 (N/m). SATA Table I gives no number for O7
+#: ("Rigid"); a label of ~2.5x the stiffest silicone (O6, 1967 N/m) keeps O7 the stiffest class while
+#: leaving O1-O6 spread over ~1 std of the normalised target (with 2e4 they share ~0.2 std and the
+#: stiffness heads learn little beyond "rigid or not"). The plant still uses ``RIGID_STIFFNESS``.
+RIGID_LABEL = 5.0e3
 
 #: Objects: SATA Table I (5 cm x 10 cm cylinders) and the daily objects of Sec. IV.E.
 #: stiffness mean / std in N/m; diameter in m (the object span between thumb guard and fingertips).
@@ -72,7 +86,8 @@ OBJECTS = {
     "O4": {"material": "Ecoflex-0030 : Dragonskin 10 = 1:3", "stiffness_mean": 1433.0, "stiffness_std": 33.0, "rigid": False, "diameter": 0.05},
     "O5": {"material": "Ecoflex-0030 : Dragonskin 10 = 1:6", "stiffness_mean": 1733.0, "stiffness_std": 21.0, "rigid": False, "diameter": 0.05},
     "O6": {"material": "Dragonskin 10", "stiffness_mean": 1967.0, "stiffness_std": 15.0, "rigid": False, "diameter": 0.05},
-    "O7": {"material": "3D-printed PLA", "stiffness_mean": RIGID_STIFFNESS, "stiffness_std": 0.0, "rigid": True, "diameter": 0.05},
+    "O7": {"material": "3D-printed PLA", "stiffness_mean": RIGID_LABEL, "stiffness_std": 0.0, "rigid": True, "diameter": 0.05,
+           "contact_stiffness": RIGID_STIFFNESS},
     "letter_cup": {"material": "paper letter cup", "stiffness_mean": 1215.0, "stiffness_std": 24.0, "rigid": False, "diameter": 0.05},
     "tennis_ball": {"material": "tennis ball", "stiffness_mean": 4130.0, "stiffness_std": 65.0, "rigid": False, "diameter": 0.05},
 }
@@ -88,7 +103,10 @@ TIMING = {
 }
 PULL = 0.094  # m of flexion wire (SATA Sec. III.B.2: "about 9.4 cm")
 EXT_RELEASE = 0.02  # m of extension wire released ("slightly release")
-PLACEMENT_STD = 0.001  # m, object placement jitter along the grasp direction
+PLACEMENT_STD = 0.001  # m, object placement jitter along the grasp direction (cylinder against the guard)
+#: Relative std of the wearer's passive finger stiffness per trial (``hand_stiffness`` x (1 + N(0, s))):
+#: muscle tone / co-contraction and finger posture inside the glove change from trial to trial.
+HAND_STIFFNESS_REL_STD = 0.2
 
 #: The reassembled system of the ``repeat`` split: name -> ("add" | "mul", std or half-width).
 REPEAT_PERTURBATION = {
@@ -160,17 +178,23 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
         code = list(OBJECTS).index(obj)
         keys, draws, _ = _tendon.trial_draws(seed, split, code, n)
         k = info["stiffness_mean"] + info["stiffness_std"] * draws[:, 0]
+        k_contact = np.full(n, info["contact_stiffness"]) if "contact_stiffness" in info else k
         span = info["diameter"] + PLACEMENT_STD * draws[:, 1]
+        hand = np.clip(1.0 + HAND_STIFFNESS_REL_STD * draws[:, 2], 0.5, 1.5)
         for i in range(n):
-            groups[split == "repeat"].append((split, obj, i, keys[i], float(np.float32(k[i])), float(np.float32(span[i])), info))
+            groups[split == "repeat"].append(
+                (split, obj, i, keys[i], float(np.float32(k[i])), float(np.float32(span[i])), info,
+                 float(np.float32(k_contact[i])), float(hand[i])))
 
     # One batched run: the reassembled system of ``repeat`` enters as per-trial parameter values.
     trials = groups[False] + groups[True]
     b = len(trials)
     flags = [t[0] == "repeat" for t in trials]
+    hand0 = float(np.asarray(base.hand_stiffness))
     per_trial = {
-        "object_stiffness": np.array([t[4] for t in trials]),
+        "object_stiffness": np.array([t[7] for t in trials]),
         "object_span": np.array([t[5] for t in trials]),
+        "hand_stiffness": np.array([hand0 * t[8] for t in trials]),
         **{
             name: np.array([repeat_changed[name] if f else float(np.asarray(getattr(base, name))) for f in flags])
             for name in repeat_changed
@@ -194,14 +218,15 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
 
     for split, obj, n in plan:
         for i in range(n):
-            (_, _, _, _, k, span, info), r = results[(split, obj, i)]
+            (_, _, _, _, k, span, info, k_contact, hand), r = results[(split, obj, i)]
             x = np.stack(
                 [r["ext_tension_middle"], r["ext_tension_index"], r["flex_tension"], r["encoder"], r["current"],
                  _tendon.diff0(r["encoder"]), _tendon.diff0(r["current"])],
                 axis=1,
             )
             y = np.stack([r["force"], np.full(n_samples, k, np.float32)], axis=1)
-            meta = {"stiffness": k, "rigid": bool(info["rigid"]), "span": span}
+            meta = {"stiffness": k, "rigid": bool(info["rigid"]), "span": span, "contact_stiffness": k_contact,
+                    "hand_stiffness": float(np.float32(hand0 * hand))}
             if split == "repeat":
                 meta["reassembled"] = True
             pieces.append((Trial(obj, split, meta), x, y))
@@ -216,11 +241,13 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
         "plant_overrides": {k: float(v) for k, v in (plant_overrides or {}).items()},
         "repeat_plant": repeat_changed,
         "trial_timing_s": dict(timing),
-        "command": {"pull_m": PULL, "ext_release_m": EXT_RELEASE, "placement_std_m": PLACEMENT_STD},
+        "command": {"pull_m": PULL, "ext_release_m": EXT_RELEASE, "placement_std_m": PLACEMENT_STD,
+                    "hand_stiffness_rel_std": HAND_STIFFNESS_REL_STD},
         "protocol_notes": (
             "SATA (Sec. III.B.2): grasp-and-release at 100 Hz; train/test 80/20 (quick 10/3) per object O1-O7; "
             "daily: letter_cup, tennis_ball (never trained on); repeat: reassembled actuation (repeat_plant) "
-            "on another day (own noise). O7 rigid: plant rigid contact stiffness."
+            "on another day (own noise). O7 rigid: plant rigid contact stiffness, stiffness label RIGID_LABEL; "
+            "per trial: placement jitter and the wearer's hand stiffness."
         ),
     }
     return _tendon.assemble("sata", RATE_HZ, INPUTS, TARGETS, UNITS, pieces, meta)
