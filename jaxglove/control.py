@@ -46,7 +46,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxglove.errors import JaxgloveError
-from jaxglove.realtime import make_step, window_init, window_push
+from jaxglove.realtime import make_step, window_init
 
 #: Protocol input channels computed in the loop (the order of the protocol modules' ``INPUTS``).
 SATA_INPUTS = ("ext_tension_middle", "ext_tension_index", "flex_tension", "encoder", "current", "d_encoder",

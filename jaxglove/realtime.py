@@ -38,7 +38,6 @@ References:
 
 from __future__ import annotations
 
-import io
 import json
 import os
 import time

@@ -46,15 +46,13 @@ from jaxglove.errors import JaxgloveError
 from jaxglove.sweep import sharding as S
 from jaxglove.train.config import TrainConfig, config_from_dict
 from jaxglove.train.loop import (
-    check_model_inputs,
     epoch_key,
     init_key,
     optimizer,
     pad_batches,
+    prepare,
     select_channels,
-    trial_rows,
     weighted_sq_error,
-    window_of,
 )
 
 ProgressFn = Callable[[dict], None]
@@ -245,32 +243,9 @@ def prepare_member(index: int, overrides: dict, cfg: TrainConfig, dataset: Datas
     Raises:
       JaxgloveError: as `train` (protocol mismatch, missing channels, no training windows).
     """
-    if cfg.protocol != dataset.protocol:
-        raise JaxgloveError(f"member {index}: config is for protocol '{cfg.protocol}' but the data is '{dataset.protocol}'")
-    net = cfg.build_model()
-    window = window_of(net)
-    input_names = tuple(cfg.inputs) if cfg.inputs else dataset.input_names
-    x_raw, y_raw = select_channels(dataset, input_names, net.targets)
-    check_model_inputs(net, len(input_names), input_names)
-    model_table = dict(cfg.model)
-    if "targets" in model_table and model_table["targets"] is None:
-        model_table["targets"] = list(net.targets)
-    cfg = dataclasses.replace(cfg, inputs=tuple(input_names), model=model_table)
-    weights = tuple(float(v) for v in (cfg.loss_weights or net.loss_weights))
-    if len(weights) != len(net.targets):
-        raise JaxgloveError(f"member {index}: loss_weights has {len(weights)} values but model '{net.name}' has {len(net.targets)} targets")
-    train_all = dataset.trial_indices("train")
-    if len(train_all) == 0:
-        raise JaxgloveError("the dataset has no 'train' trials")
-    objects = [t.object for t in dataset.trials]
-    train_ids, val_ids = windows.split_train_val(objects, train_all, cfg.val_fraction, cfg.seed)
-    normalizer = windows.Normalizer.fit(x_raw, y_raw, rows=trial_rows(dataset.offsets, train_ids))
-    train_ends = windows.window_ends(dataset.offsets, train_ids, window, cfg.stride)
-    val_ends = windows.window_ends(dataset.offsets, val_ids, window, cfg.stride)
-    if len(train_ends) == 0:
-        raise JaxgloveError(f"member {index}: no training window of length {window} fits in the training trials")
-    return Member(index, overrides, cfg, net, window, input_names, weights, normalizer, train_ids, val_ids,
-                  train_ends, val_ends)
+    p = prepare(cfg, dataset, label=f"member {index}")
+    return Member(index, overrides, p.cfg, p.net, p.window, p.input_names, p.weights, p.normalizer, p.train_ids,
+                  p.val_ids, p.train_ends, p.val_ends)
 
 
 def member_configs(spec, overrides: Sequence[str] = ()) -> list[tuple[dict, TrainConfig]]:

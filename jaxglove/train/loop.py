@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import math
 import time
 from pathlib import Path
@@ -30,7 +29,7 @@ import optax
 from jaxglove.data import windows
 from jaxglove.data.dataset import Dataset
 from jaxglove.errors import JaxgloveError
-from jaxglove.train.config import TrainConfig, config_differences
+from jaxglove.train.config import TrainConfig
 
 ProgressFn = Callable[[int, dict], None]
 
@@ -209,14 +208,63 @@ def make_eval_fn(model, window: int, weights: Sequence[float]) -> tuple[Callable
 
 
 class Prepared(NamedTuple):
-    """A dataset cut to a model's channels, split and normalised."""
+    """A training config resolved against a dataset: model, channels, split, normalisation, windows."""
 
+    cfg: TrainConfig  # fully resolved: channels named, model targets filled in
+    net: Any
+    window: int
     input_names: tuple[str, ...]
-    target_names: tuple[str, ...]
     x: np.ndarray  # [N, F] selected inputs (physical units)
     y: np.ndarray  # [N, Y] selected targets
+    weights: tuple[float, ...]
     train_ids: np.ndarray
     val_ids: np.ndarray
+    normalizer: windows.Normalizer
+    train_ends: np.ndarray
+    val_ends: np.ndarray
+
+
+def prepare(cfg: TrainConfig, dataset: Dataset, label: str = "") -> Prepared:
+    """The host steps of training before the first epoch (shared by ``train`` and the sweeps).
+
+    Args:
+      cfg: the training config.
+      dataset: the data; its ``train`` trials are split into training and validation by trial.
+      label: prefix of error messages (e.g. ``"member 3"``).
+
+    Raises:
+      JaxgloveError: protocol mismatch, missing channels, bad loss weights, no training windows.
+    """
+    where = f"{label}: " if label else ""
+    if cfg.protocol != dataset.protocol:
+        raise JaxgloveError(f"{where}config is for protocol '{cfg.protocol}' but the data is '{dataset.protocol}'")
+    net = cfg.build_model()
+    window = window_of(net)
+    input_names = tuple(cfg.inputs) if cfg.inputs else dataset.input_names
+    x_raw, y_raw = select_channels(dataset, input_names, net.targets)
+    check_model_inputs(net, len(input_names), input_names)
+    # The saved config is fully resolved: channels named, model targets filled in.
+    model_table = dict(cfg.model)
+    if "targets" in model_table and model_table["targets"] is None:
+        model_table["targets"] = list(net.targets)
+    cfg = dataclasses.replace(cfg, inputs=tuple(input_names), model=model_table)
+    weights = tuple(float(v) for v in (cfg.loss_weights or net.loss_weights))
+    if len(weights) != len(net.targets):
+        raise JaxgloveError(
+            f"{where}loss_weights has {len(weights)} values but model '{net.name}' has {len(net.targets)} targets"
+        )
+    train_all = dataset.trial_indices("train")
+    if len(train_all) == 0:
+        raise JaxgloveError("the dataset has no 'train' trials")
+    objects = [t.object for t in dataset.trials]
+    train_ids, val_ids = windows.split_train_val(objects, train_all, cfg.val_fraction, cfg.seed)
+    normalizer = windows.Normalizer.fit(x_raw, y_raw, rows=trial_rows(dataset.offsets, train_ids))
+    train_ends = windows.window_ends(dataset.offsets, train_ids, window, cfg.stride)
+    val_ends = windows.window_ends(dataset.offsets, val_ids, window, cfg.stride)
+    if len(train_ends) == 0:
+        raise JaxgloveError(f"{where}no training window of length {window} fits in the training trials")
+    return Prepared(cfg, net, window, input_names, x_raw, y_raw, weights, train_ids, val_ids, normalizer,
+                    train_ends, val_ends)
 
 
 def select_channels(dataset: Dataset, inputs: Sequence[str] | None, targets: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -344,32 +392,8 @@ def train(
     if isinstance(model, str):
         model = {"name": model}
     cfg = TrainConfig(protocol=protocol or dataset.protocol, epochs=epochs, model=dict(model), **options)
-    if cfg.protocol != dataset.protocol:
-        raise JaxgloveError(f"config is for protocol '{cfg.protocol}' but the data is '{dataset.protocol}'")
-    net = cfg.build_model()
-    window = window_of(net)
-    input_names = tuple(cfg.inputs) if cfg.inputs else dataset.input_names
-    x_raw, y_raw = select_channels(dataset, input_names, net.targets)
-    check_model_inputs(net, len(input_names), input_names)
-    # The saved config is fully resolved: channels named, model targets filled in.
-    model_table = dict(cfg.model)
-    if "targets" in model_table and model_table["targets"] is None:
-        model_table["targets"] = list(net.targets)
-    cfg = dataclasses.replace(cfg, inputs=tuple(input_names), model=model_table)
-    weights = tuple(float(v) for v in (cfg.loss_weights or net.loss_weights))
-    if len(weights) != len(net.targets):
-        raise JaxgloveError(f"loss_weights has {len(weights)} values but model '{net.name}' has {len(net.targets)} targets")
-
-    train_all = dataset.trial_indices("train")
-    if len(train_all) == 0:
-        raise JaxgloveError("the dataset has no 'train' trials")
-    objects = [t.object for t in dataset.trials]
-    train_ids, val_ids = windows.split_train_val(objects, train_all, cfg.val_fraction, cfg.seed)
-    normalizer = windows.Normalizer.fit(x_raw, y_raw, rows=trial_rows(dataset.offsets, train_ids))
-    train_ends = windows.window_ends(dataset.offsets, train_ids, window, cfg.stride)
-    val_ends = windows.window_ends(dataset.offsets, val_ids, window, cfg.stride)
-    if len(train_ends) == 0:
-        raise JaxgloveError(f"no training window of length {window} fits in the training trials")
+    (cfg, net, window, input_names, x_raw, y_raw, weights, train_ids, val_ids, normalizer, train_ends,
+     val_ends) = prepare(cfg, dataset)
 
     run = None
     if run_dir is not None:
