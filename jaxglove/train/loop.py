@@ -132,7 +132,8 @@ def make_epoch_fn(
         pad = steps * batch_size - n
         k_perm, k_noise = jax.random.split(key)
         perm = jax.random.permutation(k_perm, n)
-        perm = jnp.concatenate([perm, perm[:pad]])
+        # Cyclic padding: a batch larger than the epoch repeats windows, masked out of the loss.
+        perm = jnp.concatenate([perm, perm[jnp.arange(pad) % n]])
         idx = ends[perm].reshape(steps, batch_size)
         mask = (jnp.arange(steps * batch_size) < n).astype(y.dtype).reshape(steps, batch_size)
         noise_keys = jax.random.split(k_noise, steps)

@@ -71,6 +71,21 @@ def test_epoch_is_one_jitted_scan_and_loss_decreases(tiny_ds):
     assert int(state[1].count) == 4 * 5  # every epoch took ceil(65 / 16) optimizer steps
 
 
+def test_batch_larger_than_the_epoch_is_padded_and_masked(tiny_ds):
+    """Three windows, batch 8: one step whose loss is the mean over the three real windows only."""
+    model = get_model("lstm", hidden_size=4, window=8, num_features=7)
+    tx = loop.optimizer(1e-2, 0.0)
+    fn = loop.make_epoch_fn(model, tx, 8, 8, 0.0, (1.0,))
+    x, y = jnp.asarray(tiny_ds.x), jnp.asarray(tiny_ds.y[:, :1])
+    ends = jnp.asarray([7, 20, 33], jnp.int32)
+    params = model.init(jax.random.key(0))
+    pred = jax.vmap(model.predict, in_axes=(None, 0))(params, jax.vmap(lambda e: jax.lax.dynamic_slice(x, (e - 7, 0), (8, 7)))(ends))
+    want = float(jnp.mean((pred - y[ends]) ** 2))
+    _, state, loss = fn(params, tx.init(params), jax.random.key(1), x, y, ends)
+    assert int(state[1].count) == 1
+    np.testing.assert_allclose(float(loss), want, rtol=1e-5)
+
+
 def test_masked_last_batch_uses_every_window_once():
     idx, mask = loop.pad_batches(np.arange(10, 17), 3)
     assert idx.shape == (3, 3) and mask.sum() == 7
