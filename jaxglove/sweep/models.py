@@ -46,6 +46,7 @@ from jaxglove.errors import JaxgloveError
 from jaxglove.sweep import sharding as S
 from jaxglove.train.config import TrainConfig, config_from_dict
 from jaxglove.train.loop import (
+    epoch_body,
     epoch_key,
     init_key,
     optimizer,
@@ -91,43 +92,12 @@ def member_epoch_fn(model, batch_size: int, window: int, noise: bool) -> Callabl
     ``noise_std``-scaled Gaussian noise (when ``noise``; static) and takes one step of
     ``optimizer(h.learning_rate, h.weight_decay)``.
     """
-    import optax
-
-    predict = jax.vmap(model.predict, in_axes=(None, 0))
-
-    def loss_fn(params, xb, yb, mask, w):
-        per = weighted_sq_error(predict(params, xb), yb, w.astype(yb.dtype))
-        return jnp.sum(per * mask) / jnp.maximum(jnp.sum(mask), 1.0)
-
-    grad_fn = jax.value_and_grad(loss_fn)
+    body = epoch_body(model, batch_size, window, noise)
 
     def epoch(params, opt_state, h, norm, epoch_index, x, y, ends):
         tx = optimizer(h.learning_rate, h.weight_decay)
-        key = epoch_key(h.seed, epoch_index)
-        n = ends.shape[0]
-        steps = -(-n // batch_size)
-        pad = steps * batch_size - n
-        k_perm, k_noise = jax.random.split(key)
-        perm = jax.random.permutation(k_perm, n)
-        perm = jnp.concatenate([perm, perm[:pad]])
-        idx = ends[perm].reshape(steps, batch_size)
-        mask = (jnp.arange(steps * batch_size) < n).astype(y.dtype).reshape(steps, batch_size)
-        noise_keys = jax.random.split(k_noise, steps)
-
-        def step(carry, inp):
-            params, opt_state = carry
-            e, m, k = inp
-            xb = (windows.gather(x, e, window) - norm.x_mean) / norm.x_std
-            if noise:
-                xb = xb + h.noise_std * jax.random.normal(k, xb.shape, xb.dtype)
-            yb = (y[e] - norm.y_mean) / norm.y_std
-            loss, grads = grad_fn(params, xb, yb, m, h.loss_weights)
-            updates, opt_state = tx.update(grads, opt_state, params)
-            params = optax.apply_updates(params, updates)
-            return (params, opt_state), loss * jnp.sum(m)
-
-        (params, opt_state), losses = jax.lax.scan(step, (params, opt_state), (idx, mask, noise_keys))
-        return params, opt_state, jnp.sum(losses) / n
+        return body(params, opt_state, epoch_key(h.seed, epoch_index), x, y, ends, tx, h.loss_weights,
+                    h.noise_std, norm)
 
     return epoch
 

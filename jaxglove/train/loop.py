@@ -97,6 +97,57 @@ def _epoch_fn(model_name, model_config, learning_rate, weight_decay, batch_size,
     return make_epoch_fn(model, optimizer(learning_rate, weight_decay), batch_size, window, noise_std, weights)
 
 
+def epoch_body(model, batch_size: int, window: int, noise: bool) -> Callable:
+    """The unjitted epoch shared by ``make_epoch_fn`` and the sweeps (hyperparameters traceable).
+
+    Returns ``epoch(params, opt_state, key, x, y, ends, tx, weights, noise_std, norm=None) ->
+    (params, opt_state, loss)``: the windows ending at ``ends [W]`` are shuffled with ``key``, the
+    last minibatch is padded (cyclically) and masked, each step gathers ``[B, T, F]`` windows from
+    ``x [N, F]``, standardises them with ``norm`` (a `windows.Normalizer`; None: ``x`` and ``y`` are
+    normalised already), adds ``noise_std``-scaled Gaussian noise when ``noise`` (static), and takes
+    one step of ``tx``. ``loss`` is the mean training loss over the epoch's windows.
+    """
+    predict = jax.vmap(model.predict, in_axes=(None, 0))
+
+    def loss_fn(params, xb, yb, mask, w):
+        per = weighted_sq_error(predict(params, xb), yb, w.astype(yb.dtype))
+        return jnp.sum(per * mask) / jnp.maximum(jnp.sum(mask), 1.0)
+
+    grad_fn = jax.value_and_grad(loss_fn)
+
+    def epoch(params, opt_state, key, x, y, ends, tx, weights, noise_std, norm=None):
+        n = ends.shape[0]
+        steps = -(-n // batch_size)
+        pad = steps * batch_size - n
+        k_perm, k_noise = jax.random.split(key)
+        perm = jax.random.permutation(k_perm, n)
+        # Cyclic padding: a batch larger than the epoch repeats windows, masked out of the loss.
+        perm = jnp.concatenate([perm, perm[jnp.arange(pad) % n]])
+        idx = ends[perm].reshape(steps, batch_size)
+        mask = (jnp.arange(steps * batch_size) < n).astype(y.dtype).reshape(steps, batch_size)
+        noise_keys = jax.random.split(k_noise, steps)
+
+        def step(carry, inp):
+            params, opt_state = carry
+            e, m, k = inp
+            xb = windows.gather(x, e, window)
+            yb = y[e]
+            if norm is not None:
+                xb = (xb - norm.x_mean) / norm.x_std
+                yb = (yb - norm.y_mean) / norm.y_std
+            if noise:
+                xb = xb + noise_std * jax.random.normal(k, xb.shape, xb.dtype)
+            loss, grads = grad_fn(params, xb, yb, m, weights)
+            updates, opt_state = tx.update(grads, opt_state, params)
+            params = optax.apply_updates(params, updates)
+            return (params, opt_state), loss * jnp.sum(m)
+
+        (params, opt_state), losses = jax.lax.scan(step, (params, opt_state), (idx, mask, noise_keys))
+        return params, opt_state, jnp.sum(losses) / n
+
+    return epoch
+
+
 def make_epoch_fn(
     model, tx: optax.GradientTransformation, batch_size: int, window: int, noise_std: float, weights: Sequence[float]
 ) -> Callable:
@@ -117,41 +168,11 @@ def make_epoch_fn(
       noise_std: std of Gaussian noise added to the normalised input windows (0: none).
       weights: per-target loss weights.
     """
+    body = epoch_body(model, batch_size, window, noise_std > 0)
     w = jnp.asarray(weights, jnp.float32)
-    predict = jax.vmap(model.predict, in_axes=(None, 0))
-
-    def loss_fn(params, xb, yb, mask):
-        per = weighted_sq_error(predict(params, xb), yb, w.astype(yb.dtype))
-        return jnp.sum(per * mask) / jnp.maximum(jnp.sum(mask), 1.0)
-
-    grad_fn = jax.value_and_grad(loss_fn)
 
     def epoch(params, opt_state, key, x, y, ends):
-        n = ends.shape[0]
-        steps = -(-n // batch_size)
-        pad = steps * batch_size - n
-        k_perm, k_noise = jax.random.split(key)
-        perm = jax.random.permutation(k_perm, n)
-        # Cyclic padding: a batch larger than the epoch repeats windows, masked out of the loss.
-        perm = jnp.concatenate([perm, perm[jnp.arange(pad) % n]])
-        idx = ends[perm].reshape(steps, batch_size)
-        mask = (jnp.arange(steps * batch_size) < n).astype(y.dtype).reshape(steps, batch_size)
-        noise_keys = jax.random.split(k_noise, steps)
-
-        def step(carry, inp):
-            params, opt_state = carry
-            e, m, k = inp
-            xb = windows.gather(x, e, window)
-            if noise_std > 0:
-                xb = xb + noise_std * jax.random.normal(k, xb.shape, xb.dtype)
-            yb = y[e]
-            loss, grads = grad_fn(params, xb, yb, m)
-            updates, opt_state = tx.update(grads, opt_state, params)
-            params = optax.apply_updates(params, updates)
-            return (params, opt_state), loss * jnp.sum(m)
-
-        (params, opt_state), losses = jax.lax.scan(step, (params, opt_state), (idx, mask, noise_keys))
-        return params, opt_state, jnp.sum(losses) / n
+        return body(params, opt_state, key, x, y, ends, tx, w, noise_std)
 
     return jax.jit(epoch, donate_argnums=(0, 1))
 
