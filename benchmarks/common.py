@@ -7,7 +7,6 @@ repeats; ``ratio = peer_s / jaxglove_s`` (above 1: jaxglove is faster).
 from __future__ import annotations
 
 import os
-import platform
 import statistics
 import time
 from typing import Any, Callable
@@ -19,18 +18,11 @@ _THREADS: list[int] = []  # set by `set_threads`; shown in `device_name`
 
 
 def cpu_name() -> str:
-    """``cpu: <model name> x<N> cores`` from /proc/cpuinfo (the platform's name elsewhere)."""
-    name = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    name = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
+    """``cpu: <model name> x<N> cores`` (the model name from `jaxglove.realtime.cpu_name`)."""
+    from jaxglove.realtime import cpu_name as model_name
+
     n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return f"cpu: {name} x{n} cores"
+    return f"cpu: {model_name()} x{n} cores"
 
 
 def device_name() -> str:

@@ -6,7 +6,7 @@ physics step (per environment, i.e. wall time / (batch * steps)), median over re
 (jaxglove/plant/assets/tendon_glove.xml): bare ``mjx.step`` with constant ctrl at the same batch,
 MuJoCo C ``mj_step`` on one core (batch 1 rows only), and ``mujoco.rollout`` (all cores it takes).
 
-    python benchmarks/plant.py [--quick]   # prints the rows as JSON
+    python -m benchmarks.plant [--quick]   # prints the rows as JSON
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from benchmarks.common import device_name
 from jaxglove.plant import drives, glove
 from jaxglove.plant._mjx import mjx
 
@@ -34,11 +35,6 @@ def _median_time(fn, repeats):
     fn()
     times.append(time.perf_counter() - t)
   return statistics.median(times)
-
-
-def _device():
-  d = jax.devices()[0]
-  return f"{d.platform}:{getattr(d, 'device_kind', '')}"
 
 
 def _glove_fn(batch, samples):
@@ -107,7 +103,7 @@ def run(quick: bool = False) -> list[dict]:
   batches = (1, 64) if quick else (1, 1024, 8192)
   samples = 10 if quick else 50  # sensor samples per timed rollout (x10 substeps at 100 Hz)
   repeats = 3 if quick else 5
-  device = _device()
+  device = device_name()
   rows = []
   for b in batches:
     fn, steps = _glove_fn(b, samples)
