@@ -8,6 +8,7 @@ trained ``nn.LSTM`` by renaming keys.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any, NamedTuple
 
@@ -114,14 +115,80 @@ def lstm_cell(
     return new, new.h
 
 
+def _gate_scale(hidden: int, dtype: Any) -> tuple[Array, Array]:
+    """``(s, off)`` with ``act(z) = tanh(s z) s + off`` the (i, f, g, o) activations of stacked gates.
+
+    ``sigmoid(z) = tanh(z / 2) / 2 + 1/2`` (i, f, o: ``s = 1/2``, ``off = 1/2``), ``tanh`` (g: ``s = 1``,
+    ``off = 0``): one ``tanh`` over the ``4H`` pre-activations instead of four sliced activations, and
+    ``act'(z) = s^2 - (act(z) - off)^2`` from the activation alone.
+    """
+    s = jnp.concatenate([jnp.full((2 * hidden,), 0.5), jnp.ones((hidden,)), jnp.full((hidden,), 0.5)]).astype(dtype)
+    return s, jnp.where(s == 1, 0.0, 0.5).astype(dtype)
+
+
+def _recurrence_scan(w_hh: Array, zx: Array, h0: Array, c0: Array, unroll: int | bool, tangent_terms: bool):
+    hidden = w_hh.shape[1]
+    s, off = _gate_scale(hidden, zx.dtype)
+    w_hh_t = w_hh.T
+
+    def step(carry, z):
+        h_prev, c_prev = carry
+        a = jnp.tanh((z + h_prev @ w_hh_t) * s) * s + off
+        i, f, g, o = jnp.split(a, 4, -1)
+        c = f * c_prev + i * g
+        tc = jnp.tanh(c)
+        h = o * tc
+        if not tangent_terms:
+            return (h, c), h
+        # d[i f g o] -> dc, dh of this step: dc = f dc_prev + sum_k (dz * kd)_k (k = i, f, g), dh = amp dc + (dz * kd)_o.
+        kd = jnp.concatenate([g, c_prev, i, tc], -1) * (s * s - (a - off) ** 2)
+        return (h, c), (h, kd, f, o * (1 - tc * tc))
+
+    return jax.lax.scan(step, (h0, c0), zx, unroll=unroll)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(4,))
+def _recurrence(w_hh: Array, zx: Array, h0: Array, c0: Array, unroll: int | bool) -> tuple[Array, Array]:
+    """``(hs [T, H], c_T [H])`` of the LSTM recurrence from the input pre-activations ``zx [T, 4H]``."""
+    (_, c_last), hs = _recurrence_scan(w_hh, zx, h0, c0, unroll, False)
+    return hs, c_last
+
+
+@_recurrence.defjvp
+def _recurrence_jvp(unroll, primals, tangents):
+    # The tangent recurrence, written so that its transpose (the backward pass) is a scan of one
+    # [4H] x [4H, H] product and two elementwise fusions per step over three saved [T, .] arrays;
+    # the recurrent weights' tangent enters as one [T, H] x [H, 4H] product outside the scan.
+    w_hh, zx, h0, c0 = primals
+    dw_hh, dzx, dh0, dc0 = tangents
+    hidden = w_hh.shape[1]
+    (_, c_last), (hs, kd, f, amp) = _recurrence_scan(w_hh, zx, h0, c0, unroll, True)
+    dz_in = dzx + jnp.concatenate([h0[None], hs[:-1]]) @ dw_hh.T
+    w_hh_t = w_hh.T
+    mask = jnp.asarray([1, 1, 1, 0], zx.dtype)[:, None]
+
+    def step(carry, inp):
+        dh, dc = carry
+        dz, kd_t, f_t, amp_t = inp
+        p = ((dz + dh @ w_hh_t) * kd_t).reshape(4, hidden)
+        dc = f_t * dc + jnp.sum(p * mask, 0)
+        dh = amp_t * dc + jnp.sum(p * (1 - mask), 0)
+        return (dh, dc), dh
+
+    (_, dc_last), dhs = jax.lax.scan(step, (dh0, dc0), (dz_in, kd, f, amp), unroll=unroll)
+    return (hs, c_last), (dhs, dc_last)
+
+
 def lstm_layer(
     params: LSTMLayer, xs: Float[Array, "t f"], state: LSTMState | None = None, unroll: int | bool = 1
 ) -> tuple[Float[Array, "t h"], LSTMState]:
     """Runs `lstm_cell` over a sequence by ``jax.lax.scan``, the input projection hoisted.
 
     ``W_ih x_t + b_ih + b_hh`` is one ``[T, F] x [F, 4H]`` matmul for all steps before the scan; the
-    scan body does only the recurrent ``h_{t-1} W_hh^T`` matmul (``[B, H] x [H, 4H]`` under ``vmap``,
-    ``W_hh^T`` transposed once outside the loop) and the gates.
+    scan body does only the recurrent ``h_{t-1} W_hh^T`` matmul (``[B, H] x [H, 4H]`` under ``vmap``)
+    and one ``tanh`` over the four gates. The recurrence has a custom JVP (forward and reverse mode,
+    ``vmap``): the backward pass keeps three arrays per step instead of autodiff's dozen, and the
+    gradient of ``W_hh`` is one ``[4H, T B] x [T B, H]`` matmul after the scan.
 
     Args:
       params: the layer's weights.
@@ -135,14 +202,8 @@ def lstm_layer(
     if state is None:
         state = lstm_zero_state(params, xs.dtype)
     zx = xs @ params.w_ih.T + (params.b_ih + params.b_hh)
-    w_hh_t = params.w_hh.T
-
-    def step(carry: LSTMState, z: Array) -> tuple[LSTMState, Array]:
-        new = _lstm_gates(z + carry.h @ w_hh_t, carry.c)
-        return new, new.h
-
-    final, hs = jax.lax.scan(step, state, zx, unroll=unroll)
-    return hs, final
+    hs, c_last = _recurrence(params.w_hh, zx, state.h, state.c, unroll)
+    return hs, LSTMState(hs[-1], c_last)
 
 
 def stacked_lstm(
