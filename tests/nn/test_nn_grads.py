@@ -114,3 +114,40 @@ def test_bending_term_grads_finite_and_correct(g, rho_value):
         grads = jax.grad(_bending_term, argnums=(0, 1))(*args)
         assert all(np.isfinite(float(v)) for v in grads)
         assert float(_bending_term(-args[0], args[1])) == -float(_bending_term(*args))
+
+
+def test_lstm_layer_custom_jvp_matches_autodiff_of_the_cell_float64():
+    """`lstm_layer`'s hand-written JVP (and its transpose) against autodiff through `lstm_cell`.
+
+    Forward and reverse mode, under ``vmap``, with a nonzero initial state and cotangents on every
+    output (``hs``, final ``h`` and ``c``), so the initial-state and final-cell terms are exercised.
+    """
+    from jaxglove.nn import LSTMState, lstm_cell, lstm_layer, stacked_lstm_init
+
+    with jax.enable_x64(True):
+        layer = stacked_lstm_init(jax.random.key(0), 3, 5, 1)[0]
+        rng = np.random.default_rng(0)
+        xs = jnp.asarray(rng.normal(size=(2, 6, 3)))
+        state = LSTMState(jnp.asarray(rng.normal(size=(2, 5))), jnp.asarray(rng.normal(size=(2, 5))))
+
+        def by_cell(p, x, s):
+            final, hs = jax.lax.scan(lambda c, xt: lstm_cell(p, c, xt), s, x)
+            return hs, final
+
+        def run(f):
+            return jax.vmap(lambda x, s: f(layer, x, s))(xs, state)
+
+        args = (layer, xs, state)
+        tangents = jax.tree.map(lambda a: jnp.asarray(rng.normal(size=a.shape)), args)
+        fast = lambda p, x, s: jax.vmap(lambda xx, ss: lstm_layer(p, xx, ss), (0, 0))(x, s)
+        ref = lambda p, x, s: jax.vmap(lambda xx, ss: by_cell(p, xx, ss), (0, 0))(x, s)
+        np.testing.assert_allclose(run(lstm_layer)[0], run(by_cell)[0], rtol=1e-12)
+        out_f, tan_f = jax.jvp(fast, args, tangents)
+        out_r, tan_r = jax.jvp(ref, args, tangents)
+        for a, b in zip(jax.tree.leaves((out_f, tan_f)), jax.tree.leaves((out_r, tan_r))):
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
+        cts = jax.tree.map(lambda a: jnp.asarray(rng.normal(size=a.shape)), out_r)
+        g_f = jax.vjp(fast, *args)[1](cts)
+        g_r = jax.vjp(ref, *args)[1](cts)
+        for a, b in zip(jax.tree.leaves(g_f), jax.tree.leaves(g_r)):
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
