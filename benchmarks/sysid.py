@@ -1,14 +1,17 @@
 """System identification: exact forward-mode Jacobians vs central differences, same LM loop.
 
 One problem: recover ``mu``, ``tendon_stiffness``, ``object_stiffness``, ``object_damping`` of the SATA
-plant from noisy trials (``quick``: 4 short trials of 1.3 s, generated from the noise-free signals
-at known parameters plus the plant's sensor-noise model; full: 4 trials of O4 from the SATA protocol
-``simulate(quick=True, plant_overrides=...)``), starting 20-25 % away. Both solvers run
-`jaxglove.sysid.solve` (Levenberg-Marquardt, identical damping logic) on one batched
+plant from noisy trials (``quick``: the 8 short trials of tests/test_sysid.py, 1.3 s with 0.2 s
+closing and release, generated from the noise-free signals at known parameters plus the plant's
+sensor-noise model; full: 4 trials of O4 from the SATA protocol ``simulate(quick=True,
+plant_overrides=...)``), starting 20-25 % away. Both run the same `jaxglove.sysid.fit` (equal-weight
+prefit, then the noise-weighted fit; Levenberg-Marquardt, identical damping logic) on one batched
 residual-and-Jacobian program: ``jax.jacfwd`` (exact) or ``2n + 1`` residual evaluations vmapped in
-one program (central differences, step 1e-2 in the logistic coordinates). The exact solver runs to
-convergence; its final cost (+0.1 %) is the target that both are then timed to reach (compilation
-excluded: each program is warmed up first). ``ratio = peer_s / jaxglove_s``.
+one program (central differences, step 1e-2 in the logistic coordinates). The exact fit first runs to
+convergence (ftol 1e-7); its final cost (+0.1 %) is the target that both are then timed to reach
+(compilation excluded: each program is warmed up first; exact and FD alternate, twice each, the
+faster run of each is kept). ``ratio = peer_s / jaxglove_s``; rollouts count residual evaluations
+(a central-difference Jacobian is 2n + 1 rollouts, an exact one a single forward-mode rollout).
 
 Run: ``python -m benchmarks.sysid [--full]`` or ``python -m benchmarks.run --suite sysid``.
 
@@ -20,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -30,10 +34,9 @@ import numpy as np
 NAMES = ("mu", "tendon_stiffness", "object_stiffness", "object_damping")
 TRUE = {"mu": 0.15, "tendon_stiffness": 3000.0, "object_stiffness": 1200.0, "object_damping": 8.0}
 START = {"mu": 0.12, "tendon_stiffness": 2400.0, "object_stiffness": 1500.0, "object_damping": 6.0}
-TIMING = {"start_s": 0.1, "grasp_s": 0.5, "hold_s": 0.25, "release_s": 0.4, "rest_s": 0.05}
-THETAS = (0.0, 1.5, 3.0, 4.5)
-# two fast closings (0.3 s); tests/test_sysid.py uses the dataset's 0.5 s closings in all four trials
-PHASES = ({}, {"grasp_s": 0.3, "hold_s": 0.45}, {}, {"grasp_s": 0.3, "hold_s": 0.45})
+# the recovery problem of tests/test_sysid.py: 8 grasps with 0.2 s closing and release
+TIMING = {"start_s": 0.1, "grasp_s": 0.2, "hold_s": 0.35, "release_s": 0.2, "rest_s": 0.45}
+THETAS = (0.0, 0.643, 1.286, 1.929, 2.571, 3.214, 3.857, 4.5)
 
 
 def _noise(sim, channels, rng):
@@ -55,7 +58,7 @@ def _noise(sim, channels, rng):
 
 
 def quick_dataset(seed: int = 0):
-    """4 short SATA trials of O4-like object (k = 1200 N/m), theta 0-4.5 rad, known parameters."""
+    """8 short SATA trials of an O4-like object (k = 1200 N/m), theta 0-4.5 rad, known parameters."""
     import jax.numpy as jnp
 
     from jaxglove import sysid
@@ -65,8 +68,8 @@ def quick_dataset(seed: int = 0):
     n = drives.sata_grasp_command(100.0, **TIMING).shape[0]
     nt = len(THETAS)
     chans = sysid.RESIDUAL_CHANNELS["sata"]
-    trials = tuple(Trial("O4", "train", {"stiffness": TRUE["object_stiffness"], "span": 0.05, "theta": th, **ph})
-                   for th, ph in zip(THETAS, PHASES))
+    trials = tuple(Trial("O4", "train", {"stiffness": TRUE["object_stiffness"], "span": 0.05, "theta": th})
+                   for th in THETAS)
     skel = Dataset(protocol="sata", rate_hz=100.0, input_names=chans[:-1], target_names=("force",),
                    units={c: ("A" if c == "current" else "m" if c == "encoder" else "N") for c in chans},
                    x=np.zeros((n * nt, 5), np.float32), y=np.zeros((n * nt, 1), np.float32),
@@ -91,7 +94,7 @@ def full_dataset(seed: int = 0):
 
 
 def run(quick: bool = True) -> list[dict]:
-    """Rows ``sysid/lm_exact_vs_fd``: wall time to the exact solver's final cost, iterations, errors."""
+    """Rows ``sysid/lm_exact_vs_fd``: the whole fit (std prefit + noise-weighted fit) to the same cost."""
     import jax.numpy as jnp
 
     from benchmarks.common import device_name
@@ -103,38 +106,50 @@ def run(quick: bool = True) -> list[dict]:
         truth["object_stiffness"] = float(np.mean([t.meta["stiffness"] for t in ds.trials]))
     problem = sysid.build_problem(ds, NAMES, list(range(ds.num_trials)))
     z0 = sysid.to_unconstrained(problem, np.array([START[k] for k in NAMES]))[None]
-    fns = {"exact": sysid._compiled("exact"), "fd": sysid._compiled("fd", 1e-2)}
-    rj = {k: (lambda z, f=f: f(problem, jnp.asarray(z))) for k, f in fns.items()}
-    for f in rj.values():  # compile + warm up
-        f(z0.astype(np.float32))
-    ref = sysid.solve(rj["exact"], z0, max_iter=30, ftol=1e-7)
-    target = float(ref.cost[0]) * (1 + 1e-3)
-    ex = sysid.solve(rj["exact"], z0, max_iter=30, target_cost=target)
-    fd = sysid.solve(rj["fd"], z0, max_iter=60, target_cost=target)
-    theta = lambda tr: np.asarray(sysid.to_physical(problem, jnp.asarray(tr.z[0], jnp.float32)))
-    err = lambda tr: {k: float(abs(v / truth[k] - 1)) for k, v in zip(NAMES, theta(tr))}
+    for kind in ("exact", "fd"):  # compile + warm up
+        sysid._compiled(kind, 1e-2)(problem, jnp.asarray(z0, jnp.float32))
+    fit = lambda jac, **kw: sysid.fit(ds, NAMES, init=START, max_iter=30, jacobian=jac, **kw)
+    ref = fit("exact", ftol=1e-7)
+    target = ref.cost * (1 + 1e-3)
+    timed = {}
+    for jac in ("exact", "fd", "exact", "fd"):  # alternate; keep the faster of two runs each
+        c0 = time.process_time()
+        res = fit(jac, target_cost=target)
+        res.cpu_s = time.process_time() - c0
+        if jac not in timed or res.time_s < timed[jac].time_s:
+            timed[jac] = res
+    ex, fd = timed["exact"], timed["fd"]
+    err = lambda res: {k: float(res.params[k] / truth[k] - 1) for k in NAMES}
+    width = 2 * len(NAMES) + 1
     row = {
         "name": "sysid/lm_exact_vs_fd" + ("" if quick else "_protocol"),
         "device": device_name(),
         "jaxglove_s": ex.time_s,
-        "peer": "central-difference Jacobian, same LM loop",
+        "peer": "central-difference Jacobian (2n + 1 residuals vmapped), same fit",
         "peer_s": fd.time_s,
         "ratio": fd.time_s / ex.time_s,
+        "cpu_s": ex.cpu_s,
+        "peer_cpu_s": fd.cpu_s,
         "iterations": ex.iterations,
         "peer_iterations": fd.iterations,
-        "cost": float(ex.cost[0]),
-        "peer_cost": float(fd.cost[0]),
+        "evaluations": ex.evaluations,
+        "peer_evaluations": fd.evaluations,
+        "rollouts": ex.evaluations,
+        "peer_rollouts": fd.evaluations * width,
+        "cost": ex.cost,
+        "peer_cost": fd.cost,
         "target_cost": target,
-        "peer_reached_target": bool(fd.cost[0] <= target),
-        "s_per_iteration": ex.time_s / max(ex.evaluations, 1),
-        "peer_s_per_iteration": fd.time_s / max(fd.evaluations, 1),
+        "peer_reached_target": bool(fd.cost <= target),
+        "s_per_evaluation": ex.time_s / max(ex.evaluations, 1),
+        "peer_s_per_evaluation": fd.time_s / max(fd.evaluations, 1),
         "trials": ds.num_trials,
         "samples_per_trial": int(ds.trial_lengths()[0]),
         "rel_error": err(ex),
         "peer_rel_error": err(fd),
+        "load_average": list(os.getloadavg()),
     }
-    row["note"] = (f"LM iterations {ex.iterations} (exact) vs {fd.iterations} (FD) to cost {target:.4g}; "
-                   f"per evaluation {row['s_per_iteration']:.2f} s vs {row['peer_s_per_iteration']:.2f} s")
+    row["note"] = (f"LM iterations {ex.iterations} (exact) vs {fd.iterations} (FD) to cost {target:.6g}; "
+                   f"per evaluation {row['s_per_evaluation']:.3f} s vs {row['peer_s_per_evaluation']:.3f} s")
     return [row]
 
 

@@ -265,7 +265,7 @@ class Problem:
     theta: [N, S, 2] sheath bending (rad).
     measured: [N, S, C] recorded channels (their units).
     mask: [N, S] 1 on recorded samples, 0 on padding.
-    scale: [C] per-channel residual scale (channel units).
+    scale: [N, S, C] residual scale of every sample (channel units).
     base: ``GloveParams`` with fields [N]: each trial's plant, sensor noise zeroed.
     sel: [N, P] index into the unknowns of each fitted physical name, per trial.
     lower, upper: [n] bounds of the unknowns (SI units).
@@ -295,6 +295,29 @@ class Problem:
     return int(np.asarray(self.mask).sum()) * len(self.channels)
 
 
+def _sensor_noise(channel: str, y: np.ndarray, plant: dict, encoder_rad: bool) -> np.ndarray:
+  r"""Noise std of a recorded channel from the plant's sensor-noise model, per sample ``[S]``.
+
+  Load cells ``loadcell_noise``, current ``current_noise``, potentiometer ``position_noise``, encoder
+  the uniform quantisation error ``resolution / sqrt(12)``, force sensor
+  ``force_noise + force_noise_rel |F|`` (`jaxglove.plant.sensors.fsr`) with ``|F|`` the recorded
+  reading averaged over 5 samples (so that the weight hardly correlates with the sample's own noise).
+  """
+  if channel == "force":
+    mag = np.convolve(np.abs(y), np.ones(5) / 5.0, mode="same")
+    return plant["force_noise"] + plant["force_noise_rel"] * mag
+  if channel == "encoder":
+    res = plant["encoder_resolution"] / (plant["spool_radius"] if encoder_rad else 1.0)
+    value = res / math.sqrt(12.0)
+  elif channel == "current":
+    value = plant["current_noise"]
+  elif channel == "position":
+    value = plant["position_noise"]
+  else:
+    value = plant["loadcell_noise"]
+  return np.full(y.shape, value)
+
+
 def _robust_noise(y: np.ndarray) -> float:
   """Noise std of a smooth signal from its second differences: 1.4826 MAD(diff2) / sqrt(6)."""
   d2 = np.diff(y, 2)
@@ -309,7 +332,7 @@ def build_problem(
     trial_ids: Sequence[int],
     *,
     channels: Sequence[str] | None = None,
-    scale: str | dict = "std",
+    scale: str | dict = "sensor",
 ) -> Problem:
   """Assemble the least-squares problem of some trials (host; numpy in, pytree out).
 
@@ -318,11 +341,13 @@ def build_problem(
     names: Physical parameter names to fit (``fittable_params``).
     trial_ids: Trials to fit (indices into the dataset).
     channels: Residual channels (default: every ``RESIDUAL_CHANNELS`` entry in the data).
-    scale: ``"std"`` (default: each channel's standard deviation over the fitted samples, equal
-      weight per channel), ``"noise"`` (a robust noise estimate from second differences, floored at
-      1 % of the std: maximum-likelihood weights for white noise, but the cost then follows the
-      precise channels' sharp stick-slip and contact transitions and LM stalls in a poor minimum;
-      see docs/sysid.md) or a dict channel -> scale.
+    scale: ``"sensor"`` (default: each sample's noise std from the plant's sensor-noise parameters,
+      `_sensor_noise`, floored at 1e-3 of the channel's std: weighted least squares, the maximum-
+      likelihood weights for the plant's noise model), ``"std"`` (each channel's standard deviation
+      over the fitted samples: equal weight per channel; robust far from the optimum, but it gives
+      the noisy force sensor as much weight as the precise load cells), ``"noise"`` (a robust noise
+      estimate per channel from second differences, floored at 1 % of the std, for data without a
+      noise model) or a dict channel -> scale.
 
   Returns:
     A `Problem`.
@@ -381,7 +406,7 @@ def build_problem(
 
   lengths = [dataset.trial_slice(i).stop - dataset.trial_slice(i).start for i in trial_ids]
   s_max = max(lengths)
-  cmds, thetas, ys, masks, bases = [], [], [], [], []
+  cmds, thetas, ys, masks, bases, noise = [], [], [], [], [], []
   for i, n_i in zip(trial_ids, lengths):
     cmd, th = trial_inputs(dataset, i)
     sl = dataset.trial_slice(i)
@@ -391,6 +416,7 @@ def build_problem(
     ys.append(_fit_length(y, s_max))
     masks.append((np.arange(s_max) < n_i).astype(np.float32))
     plant = trial_plant(dataset, i)
+    noise.append({k: plant[k] for k in FIXED_PARAMS + ("spool_radius",)})
     plant.update({k: 0.0 for k in NOISE_PARAMS})
     bases.append(plant)
   measured = np.stack(ys)
@@ -401,19 +427,24 @@ def build_problem(
     if missing:
       raise JaxgloveError(f"scale: no value for channel(s) {', '.join(missing)}")
     sc = np.array([float(scale[c]) for c in channels])
+  elif scale == "sensor":
+    sc = np.stack([np.stack([_sensor_noise(c, measured[t, :, k], noise[t], dataset.units.get("encoder", "m") == "rad")
+                             for k, c in enumerate(channels)], -1) for t in range(len(trial_ids))])
+    stds = np.array([np.std(measured[..., k][valid]) for k in range(len(channels))])
+    sc = np.maximum(sc, 1e-3 * stds)
   elif scale in ("std", "noise"):
     sc = []
     for k in range(len(channels)):
       std = float(np.std(measured[..., k][valid]))
       if scale == "noise":
-        noise = np.median([_robust_noise(measured[t, : lengths[t], k]) for t in range(len(trial_ids))])
-        sc.append(max(noise, 0.01 * std))
+        robust = np.median([_robust_noise(measured[t, : lengths[t], k]) for t in range(len(trial_ids))])
+        sc.append(max(robust, 0.01 * std))
       else:
         sc.append(std)
     sc = np.array(sc)
   else:
-    raise JaxgloveError(f"scale must be 'std', 'noise' or a dict, got {scale!r}")
-  sc = np.where(np.isfinite(sc) & (sc > 0), sc, 1.0)
+    raise JaxgloveError(f"scale must be 'sensor', 'std', 'noise' or a dict, got {scale!r}")
+  sc = np.broadcast_to(np.where(np.isfinite(sc) & (sc > 0), sc, 1.0), measured.shape)
   base = glove.GloveParams(**{k: jnp.asarray([b[k] for b in bases], jnp.float32) for k in glove.PARAMS})
   return Problem(
       command=jnp.asarray(np.stack(cmds)), theta=jnp.asarray(np.stack(thetas)),
@@ -773,7 +804,8 @@ class FitResult:
       ``diag(J_theta^T J_theta)`` that the channel carries (which signals identify it).
     method, starts, iterations, evaluations, converged, time_s: solver facts.
     start_costs: final cost of every start.
-    history: best cost after each iteration.
+    history: best cost after each iteration (of the fit with ``scale``).
+    prefit_history: the same for the prefit with ``prefit_scale`` (empty without one).
     trials: fitted trial indices; objects: their objects.
     channels: residual channels.
     variant: glove variant.
@@ -799,6 +831,7 @@ class FitResult:
   time_s: float
   start_costs: list
   history: list
+  prefit_history: list
   trials: list
   objects: list
   channels: tuple
@@ -886,7 +919,8 @@ def fit(
     split: str | None = None,
     objects: Sequence[str] | None = None,
     channels: Sequence[str] | None = None,
-    scale: str | dict = "std",
+    scale: str | dict = "sensor",
+    prefit_scale: str | None = "std",
     init: dict[str, float] | None = None,
     spread: float = 0.3,
     seed: int = 0,
@@ -908,7 +942,11 @@ def fit(
     split: Only trials of this split (None: all).
     objects: Only trials of these objects.
     channels: Residual channels (default: all simulated sensor channels in the data).
-    scale: Per-channel residual scale (``"std"``, ``"noise"`` or dict; see `build_problem`).
+    scale: Residual scale (``"sensor"``, ``"std"``, ``"noise"`` or dict; see `build_problem`).
+    prefit_scale: Scale of a first fit from the starting points (default ``"std"``), whose optimum
+      starts the fit with ``scale``; None or equal to ``scale``: one fit. The noise-weighted cost
+      is rough far from the optimum (the precise channels' sharp transitions), the equal-weight
+      one is not; so the weighted fit only refines.
     init: label or name -> first starting value (default: the variant's ``default_params``).
     spread: Relative perturbation of the other starts.
     seed: Seed of the perturbed starts.
@@ -945,12 +983,23 @@ def fit(
       for lab in problem.labels])
   z0 = start_points(problem, theta0, starts, spread, seed)
   fn = _compiled(jacobian, fd_step)
+  prefit = None
+  if prefit_scale is not None and not (isinstance(scale, str) and scale == prefit_scale):
+    coarse = build_problem(dataset, names, ids, channels=channels, scale=prefit_scale)
+    prefit = solve(lambda z: fn(coarse, jnp.asarray(z)), z0, method=method, max_iter=max_iter, ftol=ftol,
+                   callback=progress_fn)
+    z0 = prefit.z
   trace = solve(lambda z: fn(problem, jnp.asarray(z)), z0, method=method, max_iter=max_iter, ftol=ftol,
                 target_cost=target_cost, callback=progress_fn)
-  return _result(problem, trace, ids, dataset, method, starts, theta0)
+  if prefit is not None:
+    trace = dataclasses.replace(trace, iterations=prefit.iterations + trace.iterations,
+                                evaluations=prefit.evaluations + trace.evaluations,
+                                time_s=prefit.time_s + trace.time_s)
+  return _result(problem, trace, ids, dataset, method, starts, theta0, prefit)
 
 
-def _result(problem: Problem, trace: SolveTrace, ids, dataset, method, starts, theta0) -> FitResult:
+def _result(problem: Problem, trace: SolveTrace, ids, dataset, method, starts, theta0,
+            prefit: SolveTrace | None = None) -> FitResult:
   best = int(np.argmin(trace.cost))
   z = trace.z[best]
   theta = np.asarray(to_physical(problem, jnp.asarray(z, jnp.float32)), np.float64)
@@ -969,8 +1018,8 @@ def _result(problem: Problem, trace: SolveTrace, ids, dataset, method, starts, t
   corr = cov / dn[:, None] / dn[None, :]
   r = trace.r[best].reshape(np.asarray(problem.measured).shape)
   mask = np.asarray(problem.mask, bool)
-  sc = np.asarray(problem.scale, np.float64)
-  rms = {c: float(np.sqrt(np.mean((r[..., k][mask] * sc[k]) ** 2))) for k, c in enumerate(problem.channels)}
+  sc = np.broadcast_to(np.asarray(problem.scale, np.float64), shape)
+  rms = {c: float(np.sqrt(np.mean((r[..., k] * sc[..., k])[mask] ** 2))) for k, c in enumerate(problem.channels)}
   labels = problem.labels
   jt = trace.jac[best] / dtheta[None, :]
   info = (jt ** 2).reshape(shape[:-1] + (shape[-1], -1)).sum(axis=tuple(range(len(shape) - 1)))  # [C, n]
@@ -981,13 +1030,14 @@ def _result(problem: Problem, trace: SolveTrace, ids, dataset, method, starts, t
       stderr_sandwich={l: float(v) for l, v in zip(labels, se_h)},
       init={l: float(v) for l, v in zip(labels, theta0)},
       cost=float(trace.cost[best]), sigma2=sigma2, rms=rms,
-      scales={c: float(v) for c, v in zip(problem.channels, sc)},
+      scales={c: float(np.median(sc[..., k][mask])) for k, c in enumerate(problem.channels)},
       correlation=np.round(corr, 4).tolist(),
       information={l: {c: float(share[k, j]) for k, c in enumerate(problem.channels)} for j, l in enumerate(labels)},
       method=method, starts=int(starts),
       iterations=int(trace.iterations), evaluations=int(trace.evaluations),
       converged=bool(trace.converged[best]), time_s=float(trace.time_s),
       start_costs=[float(c) for c in trace.cost], history=[float(h) for h in trace.history],
+      prefit_history=[] if prefit is None else [float(h) for h in prefit.history],
       trials=[int(i) for i in ids], objects=sorted({dataset.trials[i].object for i in ids}),
       channels=problem.channels, variant=problem.variant, problem=problem, z=z,
       sim=np.asarray(problem.measured) + r * sc)
@@ -1147,6 +1197,7 @@ def recalibrate(
     learning_rate: float | None = None,
     max_iter: int = 15,
     starts: int = 1,
+    scale: str = "std",
     seed: int = 0,
     quick: bool | None = None,
     objects: Sequence[str] | None = None,
@@ -1170,6 +1221,8 @@ def recalibrate(
     names: plant parameters to fit.
     epochs, learning_rate: fine-tuning.
     max_iter, starts: plant fit.
+    scale: residual scale of the plant fit (`build_problem`; ``"std"``: the setting of the recorded
+      recalibration result in docs/sysid.md).
     seed: seed of the re-simulation and fine-tuning.
     quick, objects: of the re-simulation.
     out: directory for ``result.json``, ``fit.png`` and ``run/`` (the fine-tuned run).
@@ -1200,7 +1253,7 @@ def recalibrate(
   before = evaluate(run, held_out, "repeat")
   names = tuple(names or recalibration_params(dataset.protocol))
   say(f"fitting {', '.join(names)} on repeat trials {fit_ids}")
-  res = fit(dataset, names, fit_ids, max_iter=max_iter, starts=starts, seed=seed)
+  res = fit(dataset, names, fit_ids, max_iter=max_iter, starts=starts, seed=seed, scale=scale)
   overrides = res.plant_overrides()
   mod = protocols.get_protocol(dataset.protocol)
   if quick is None:

@@ -20,12 +20,13 @@ RECOVERY_TOL = 0.02  # the issue's target: 2 % relative error
 FIT_NAMES = ("mu", "tendon_stiffness", "object_stiffness", "object_damping")
 TRUE = {"mu": 0.15, "tendon_stiffness": 3000.0, "object_stiffness": 1200.0, "object_damping": 8.0}
 START = {"mu": 0.12, "tendon_stiffness": 2400.0, "object_stiffness": 1500.0, "object_damping": 6.0}  # -20..+25 %
-TIMING = {"start_s": 0.1, "grasp_s": 0.5, "hold_s": 0.25, "release_s": 0.4, "rest_s": 0.05}  # 1.3 s
-THETAS = (0.0, 1.5, 3.0, 4.5)  # rad, one sheath bending per trial
-# Per-trial phase durations (all the dataset's here). Two fast closings (0.3 s) were tried to excite
-# the object's damping: the impacts made the cost rougher and LM ended farther from the truth
-# (damping +200 %, object stiffness +3.4 % after 10 iterations; docs/sysid.md).
-PHASES = ({}, {}, {}, {})
+# Protocol-like grasps with fast command changes (0.2 s closing and release, 1.3 s in all): the
+# object's damping force c d(delta)/dt matters only while the finger loads or unloads the object
+# (c / k ~ 7 ms), so the fast ramps make it identifiable (docs/sysid.md: 0.5 s ramps and 4 trials
+# gave -2.0 % on one of four noise seeds).
+TIMING = {"start_s": 0.1, "grasp_s": 0.2, "hold_s": 0.35, "release_s": 0.2, "rest_s": 0.45}
+THETAS = (0.0, 0.643, 1.286, 1.929, 2.571, 3.214, 3.857, 4.5)  # rad, one sheath bending per trial (8 trials)
+PHASES = ({},)  # per-trial phase durations: all the dataset's here
 
 
 # ----------------------------------------------------------------------------------------------
@@ -178,6 +179,25 @@ def test_bt_trial_inputs_from_channels():
   assert sysid.trial_plant(ds, 0)["object_span"] == 0.07
 
 
+def test_sensor_noise_scale_from_plant_noise_model():
+  from jaxglove.plant import glove
+
+  ds = _sata_skeleton(n_trials=2)
+  force = np.linspace(0.0, 10.0, ds.x.shape[0], dtype=np.float32)[:, None]
+  ds = Dataset(**{**ds.__dict__, "x": np.ones_like(ds.x), "y": force})
+  p = sysid.build_problem(ds, ["mu"], [0, 1], scale="sensor")
+  sc = np.asarray(p.scale)
+  d = glove.default_params("sata")
+  assert sc.shape == np.asarray(p.measured).shape
+  k = p.channels.index
+  np.testing.assert_allclose(sc[..., k("flex_tension")], float(d.loadcell_noise), rtol=1e-6)
+  np.testing.assert_allclose(sc[..., k("current")], float(d.current_noise), rtol=1e-6)
+  np.testing.assert_allclose(sc[..., k("encoder")], float(d.encoder_resolution) / math.sqrt(12), rtol=1e-6)
+  mid = sc[0, 10:-10, k("force")]  # away from the ends of the 5-sample average
+  y = np.asarray(p.measured)[0, 10:-10, k("force")]
+  np.testing.assert_allclose(mid, float(d.force_noise) + float(d.force_noise_rel) * y, rtol=1e-4)
+
+
 def test_per_object_unknowns():
   ds = _sata_skeleton(n_trials=2)
   ds = Dataset(**{**ds.__dict__, "trials": (ds.trials[0], Trial("O2", "train", {"stiffness": 683.0}))})
@@ -249,13 +269,7 @@ def test_exact_jacobian_matches_central_differences(recovery):
   assert rel < 0.05, f"relative difference {rel:.3g} between jacfwd and central differences"
 
 
-@pytest.mark.parametrize("name", [
-    "mu", "tendon_stiffness", "object_stiffness",
-    pytest.param("object_damping", marks=pytest.mark.xfail(
-        reason="weakly identifiable from these trials: c/k ~ 7 ms, so c*ddelta/dt is ~1 % of the "
-               "contact force at 100 Hz (see docs/sysid.md); 2.1 % (10 % after fewer iterations) measured",
-        strict=False)),
-])
+@pytest.mark.parametrize("name", FIT_NAMES)
 def test_recovers_parameter_within_two_percent(recovery, name):
   res = recovery["res"]
   print("recovery:", {n: (res.params[n], res.stderr[n], res.params[n] / TRUE[n] - 1) for n in FIT_NAMES},
@@ -266,7 +280,12 @@ def test_recovers_parameter_within_two_percent(recovery, name):
 
 def test_fit_lowers_cost_to_noise_level(recovery):
   res = recovery["res"]
-  assert res.cost < 0.05 * res.history[0]
+  assert res.prefit_history[-1] < 0.05 * res.prefit_history[0]  # the equal-weight prefit
+  assert res.history[-1] <= res.history[0]
+  # noise-weighted residuals: 2 C / m is about 1 at the optimum (the encoder's quantisation error
+  # is below res / sqrt(12) while the finger stands still, hence somewhat less)
+  m = res.problem.num_residuals
+  assert 0.6 < 2 * res.cost / m < 1.2, 2 * res.cost / m
   assert all(s > 0 for s in res.stderr.values())
   # at the optimum the residual RMS is the sensor noise: 0.05 N load cells, 0.005 A current
   assert res.rms["flex_tension"] < 0.1 and res.rms["current"] < 0.01, res.rms

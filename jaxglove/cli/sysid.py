@@ -29,8 +29,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--split", default=None, help="only trials of this split (train, test, repeat, ...)")
     p.add_argument("--objects", default=None, metavar="LIST", help="only trials of these objects, e.g. O4")
     p.add_argument("--channels", default=None, metavar="LIST", help="residual channels (default: all sensors)")
-    p.add_argument("--scale", default="std", choices=("std", "noise"),
-                   help="per-channel residual scale: signal std (default) or noise level")
+    p.add_argument("--scale", default="sensor", choices=("sensor", "std", "noise"),
+                   help="residual scale: the plant's sensor-noise model per sample (default; after a "
+                        "prefit with std), the channel's std, or a noise estimate from the data")
     p.add_argument("--method", default="lm", choices=_METHODS, help="solver (default lm)")
     p.add_argument("--starts", type=int, default=1, metavar="K", help="vmapped starting points (default 1)")
     p.add_argument("--max-iter", type=int, default=30, help="solver iterations (default 30)")
