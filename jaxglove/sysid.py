@@ -609,8 +609,10 @@ def solve(
 
   Every iteration makes exactly one call of ``rj`` (the trial point's Jacobian is kept for the
   next step when accepted). A start stops when an accepted step lowers the cost by less than
-  ``ftol`` relative, the step is below ``xtol (|z| + xtol)``, the gradient's max-norm is below
-  ``gtol``, its cost reaches ``target_cost`` or the damping exceeds 1e12.
+  ``ftol`` relative, a rejected LM step's predicted decrease is below ``ftol`` relative (the
+  quadratic model sees no more progress; each further rejection would cost an evaluation), the
+  step is below ``xtol (|z| + xtol)``, the gradient's max-norm is below ``gtol``, its cost reaches
+  ``target_cost`` or the damping exceeds 1e12.
 
   Args:
     rj: ``z [K, n] -> (r [K, m], J [K, m, n])``.
@@ -705,7 +707,7 @@ def solve(
         if method == "lm":
           lam[s] *= nu[s]
           nu[s] *= 2.0
-          done[s] |= lam[s] > 1e12
+          done[s] |= lam[s] > 1e12 or pred <= ftol * cost[s]
         else:
           alpha[s] *= 0.5
           done[s] |= alpha[s] < 1e-6

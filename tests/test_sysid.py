@@ -146,11 +146,11 @@ def test_sata_trial_inputs_follow_dataset_timing():
   cmd, theta = sysid.trial_inputs(ds, 2)
   expect = drives.sata_grasp_command(100.0, pull=0.094, ext_release=0.02, **TIMING)
   # per-trial phase durations override the dataset's
-  ds_fast = Dataset(**{**ds.__dict__, "trials": (ds.trials[0], Trial("O4", "train", {"grasp_s": 0.3, "hold_s": 0.45}),
+  ds_fast = Dataset(**{**ds.__dict__, "trials": (ds.trials[0], Trial("O4", "train", {"grasp_s": 0.3, "hold_s": 0.25}),
                                             *ds.trials[2:])})
   fast, _ = sysid.trial_inputs(ds_fast, 1)
   np.testing.assert_allclose(fast, np.asarray(drives.sata_grasp_command(100.0, pull=0.094, ext_release=0.02,
-                                                                        **{**TIMING, "grasp_s": 0.3, "hold_s": 0.45})),
+                                                                        **{**TIMING, "grasp_s": 0.3, "hold_s": 0.25})),
                              atol=1e-7)
   np.testing.assert_allclose(cmd, np.asarray(expect), atol=1e-7)
   np.testing.assert_allclose(theta, THETAS[2])
