@@ -254,19 +254,21 @@ def test_exact_jacobian_matches_central_differences(recovery):
   import jax.numpy as jnp
 
   gen, fn, z = recovery["gen"], recovery["fn"], recovery["z_true"]
-  # directional derivative J v along a random direction, against a central difference of step h
-  # (h small: the signals have sharp stick-slip and contact transitions, so a large step measures
-  # the secant, not the tangent; at h = 2e-2 they differ by ~8 %, at 4e-3 by ~4 %; a wrong
-  # Jacobian differs by O(1))
+  # directional derivative J v along a random direction, against central differences of step h:
+  # the fast grasps' contact onsets and stick-slip reversals are sharp, so a large step measures
+  # the secant, not the tangent (8 trials: 43 % apart at h = 4e-3, 6.5 % at 1e-3, 1.2 % at 3e-4,
+  # where float32 round-off begins); the difference must shrink with h toward the tangent (a wrong
+  # Jacobian stays O(1) apart)
   v = np.random.default_rng(3).normal(size=z.shape)
   v /= np.linalg.norm(v)
-  h = 4e-3
-  rp, _ = fn(gen, jnp.asarray((z + h * v)[None], jnp.float32))
-  rm, _ = fn(gen, jnp.asarray((z - h * v)[None], jnp.float32))
-  fd = (np.asarray(rp[0], np.float64) - np.asarray(rm[0], np.float64)) / (2 * h)
   exact = recovery["jac"] @ v
-  rel = np.linalg.norm(fd - exact) / np.linalg.norm(exact)
-  assert rel < 0.05, f"relative difference {rel:.3g} between jacfwd and central differences"
+  rel = []
+  for h in (1e-3, 3e-4):
+    rp, _ = fn(gen, jnp.asarray((z + h * v)[None], jnp.float32))
+    rm, _ = fn(gen, jnp.asarray((z - h * v)[None], jnp.float32))
+    fd = (np.asarray(rp[0], np.float64) - np.asarray(rm[0], np.float64)) / (2 * h)
+    rel.append(np.linalg.norm(fd - exact) / np.linalg.norm(exact))
+  assert rel[1] < 0.03 and rel[1] < rel[0], f"relative differences {rel} between jacfwd and central differences"
 
 
 @pytest.mark.parametrize("name", FIT_NAMES)
