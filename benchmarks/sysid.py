@@ -93,11 +93,14 @@ def full_dataset(seed: int = 0):
     return ds.select(ds.trial_indices("train")[:4])
 
 
-def run(quick: bool = True) -> list[dict]:
-    """Rows ``sysid/lm_exact_vs_fd``: the whole fit (std prefit + noise-weighted fit) to the same cost."""
+def run(quick: bool = True, fd_steps: tuple = (1e-2, 3e-3)) -> list[dict]:
+    """Rows ``sysid/lm_exact_vs_fd[_h]``: the whole fit (std prefit + weighted fit) to the same cost.
+
+    One row per central-difference step in ``fd_steps`` (logistic coordinates), all against the
+    same exact runs.
+    """
     import jax.numpy as jnp
 
-    from benchmarks.common import device_name
     from jaxglove import sysid
 
     ds = quick_dataset() if quick else full_dataset()
@@ -106,28 +109,36 @@ def run(quick: bool = True) -> list[dict]:
         truth["object_stiffness"] = float(np.mean([t.meta["stiffness"] for t in ds.trials]))
     problem = sysid.build_problem(ds, NAMES, list(range(ds.num_trials)))
     z0 = sysid.to_unconstrained(problem, np.array([START[k] for k in NAMES]))[None]
-    for kind in ("exact", "fd"):  # compile + warm up
-        sysid._compiled(kind, 1e-2)(problem, jnp.asarray(z0, jnp.float32))
-    fit = lambda jac, **kw: sysid.fit(ds, NAMES, init=START, max_iter=30, jacobian=jac, **kw)
-    ref = fit("exact", ftol=1e-7)
+    methods = [("exact", 1e-2)] + [("fd", h) for h in fd_steps]
+    for kind, h in methods:  # compile + warm up
+        sysid._compiled(kind, h)(problem, jnp.asarray(z0, jnp.float32))
+    fit = lambda jac, h, **kw: sysid.fit(ds, NAMES, init=START, max_iter=30, jacobian=jac, fd_step=h, **kw)
+    ref = fit("exact", 1e-2, ftol=1e-7)
     target = ref.cost * (1 + 1e-3)
     timed = {}
-    for jac in ("exact", "fd", "exact", "fd"):  # alternate; keep the faster of two runs each
+    for m in methods * 2:  # alternate; keep the faster of two runs each
         c0 = time.process_time()
-        res = fit(jac, target_cost=target)
+        res = fit(*m, target_cost=target)
         res.cpu_s = time.process_time() - c0
-        if jac not in timed or res.time_s < timed[jac].time_s:
-            timed[jac] = res
-    ex, fd = timed["exact"], timed["fd"]
+        if m not in timed or res.cpu_s < timed[m].cpu_s:
+            timed[m] = res
+    return [_row(timed[methods[0]], timed[m], m[1], target, ds, truth, quick) for m in methods[1:]]
+
+
+def _row(ex, fd, step, target, ds, truth, quick) -> dict:
+    from benchmarks.common import device_name
+
     err = lambda res: {k: float(res.params[k] / truth[k] - 1) for k in NAMES}
     width = 2 * len(NAMES) + 1
     row = {
-        "name": "sysid/lm_exact_vs_fd" + ("" if quick else "_protocol"),
+        "name": "sysid/lm_exact_vs_fd" + ("" if quick else "_protocol") + f"_h{step:g}",
+        "fd_step": step,
         "device": device_name(),
         "jaxglove_s": ex.time_s,
         "peer": "central-difference Jacobian (2n + 1 residuals vmapped), same fit",
         "peer_s": fd.time_s,
         "ratio": fd.time_s / ex.time_s,
+        "cpu_ratio": fd.cpu_s / ex.cpu_s,
         "cpu_s": ex.cpu_s,
         "peer_cpu_s": fd.cpu_s,
         "iterations": ex.iterations,
@@ -148,9 +159,9 @@ def run(quick: bool = True) -> list[dict]:
         "peer_rel_error": err(fd),
         "load_average": list(os.getloadavg()),
     }
-    row["note"] = (f"LM iterations {ex.iterations} (exact) vs {fd.iterations} (FD) to cost {target:.6g}; "
-                   f"per evaluation {row['s_per_evaluation']:.3f} s vs {row['peer_s_per_evaluation']:.3f} s")
-    return [row]
+    row["note"] = (f"LM iterations {ex.iterations} (exact) vs {fd.iterations} (FD, h={step:g}) to cost "
+                   f"{target:.6g}; CPU {ex.cpu_s:.2f} s vs {fd.cpu_s:.2f} s")
+    return row
 
 
 def recalibration_demo(workdir: str | None = None, epochs_train: int = 3, objects=("O2", "O4", "O6")) -> dict:
