@@ -6,12 +6,13 @@ recorded ones under the recorded commands:
 
 .. math::
    \min_\theta\; C(\theta) = \tfrac12 \sum_{i,t,c} m_{it}
-      \Big(\frac{\hat y_c(\theta; u_i)_t - y_{itc}}{s_c}\Big)^2 = \tfrac12 \lVert r(\theta)\rVert^2
+      \Big(\frac{\hat y_c(\theta; u_i)_t - y_{itc}}{s_{itc}}\Big)^2 = \tfrac12 \lVert r(\theta)\rVert^2
 
 over trials ``i`` (vmapped), samples ``t`` (mask ``m`` for padding) and channels ``c`` (tensions,
-encoder or potentiometer, current, fingertip force) with a per-channel scale ``s_c`` (the channel's
-standard deviation over the fitted trials, or an estimate of its noise level) so that channels of
-different units are comparable. ``u_i`` are the recorded command and sheath bending of trial ``i``
+encoder or potentiometer, current, fingertip force) with a scale ``s_itc`` per sample:
+by default the sensor's noise std from the plant's noise model (weighted least squares, the
+maximum-likelihood weights), after a prefit with the channel's standard deviation (equal weight per
+channel, robust far from the optimum; see `fit`). ``u_i`` are the recorded command and sheath bending of trial ``i``
 (`trial_inputs`). The simulator runs with every sensor-noise parameter set to zero and the encoder
 read without quantisation (a deterministic model).
 
