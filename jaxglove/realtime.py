@@ -51,8 +51,9 @@ from jaxglove import __version__
 from jaxglove.errors import JaxgloveError
 
 EXPORT_FORMAT = "jaxglove-export"
-EXPORT_FORMAT_VERSION = 1
+EXPORT_FORMAT_VERSION = 2
 SINGLE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+COMPILER_OPTIONS: dict = {"xla_cpu_prefer_vector_width": 512}
 #: The SATA paper's reported time per estimate at T = 40 on a Titan RTX GPU (s), section IV.C.
 PAPER_SATA_T40_S = 0.0119
 
@@ -149,32 +150,207 @@ def make_step(predict: Callable, normalizer) -> Callable:
 
 
 # ----------------------------------------------------------------------------------------------------
+# Streaming forward: the recurrent layers of consecutive windows in flight
+
+
+class StreamState(NamedTuple):
+    """State of `make_stream`'s step.
+
+    Attributes:
+      window: ``[T, F]`` the normalised window, oldest first (`window_push`).
+      count: ``[]`` int32 samples pushed so far.
+      pipe: per pipelined layer an `jaxglove.nn.LSTMState` of ``[T, H]`` arrays: row ``j`` is the
+        state of the window that has consumed ``j`` of its ``T`` samples (row 0: the zero state of the
+        window that starts with the next sample); ``()`` for a model without a pipelined form.
+    """
+
+    window: Any
+    count: Any
+    pipe: Any
+
+
+def pipeline_advance(cell: Callable, layers: Sequence, states: Sequence, x, extras: Sequence | None = None):
+    """Feeds one sample to the ``T`` windows in flight of a stacked recurrence.
+
+    Every window of ``T`` samples runs its layers from the zero state (`jaxglove.nn.stacked_lstm`),
+    so the window ending at sample ``k`` started at ``k - T + 1``; at sample ``k`` the windows
+    ending at ``k .. k + T - 1`` have consumed ``T .. 1`` samples. Row ``j`` of each layer's state
+    steps with ``x_k`` (one batched cell, ``[T, H] x [H, 4H]``: the weights are read once for all
+    windows instead of once per time step); row ``T - 1`` has then consumed its ``T``-th sample and
+    its top-layer output is the completed window's; the rows shift by one and a zero state enters
+    row 0. Layer 1's input projection ``W_ih x_k`` is computed once for all rows. Each window sees
+    exactly the cell updates of the whole-window forward, so the result equals it to float32
+    round-off.
+
+    Args:
+      cell: ``cell(layer, state, x[, extra]) -> (state, h)`` of one unbatched step
+        (`jaxglove.nn.lstm_cell`, `jaxglove.nn.bt_lstm_cell`).
+      layers: the stacked layers' parameters, bottom first.
+      states: per layer the in-flight `jaxglove.nn.LSTMState` (``[T, H]`` each).
+      x: ``[F]`` the new sample (layer 1's input, shared by all rows).
+      extras: per layer a ``[T]`` per-row extra cell input (the BT term), or None.
+
+    Returns:
+      ``(states, h)``: the states for the next sample and ``h [H]``, the top layer's last hidden
+      state of the window that ends with ``x``.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    new_states = []
+    inp, axis = x, None
+    for i, (layer, state) in enumerate(zip(layers, states)):
+        args, axes = (layer, state, inp), (None, 0, axis)
+        if extras is not None:
+            args, axes = args + (extras[i],), axes + (0,)
+        new, inp = jax.vmap(cell, in_axes=axes)(*args)
+        new_states.append(new)
+        axis = 0
+    shifted = tuple(jax.tree.map(lambda a: jnp.concatenate([jnp.zeros_like(a[:1]), a[:-1]]), s) for s in new_states)
+    return shifted, inp[-1]
+
+
+def _pipe_lstm(cfg):
+    from jaxglove.nn import dense, lstm_cell
+
+    def forward(params, pipe, window):
+        pipe, h = pipeline_advance(lstm_cell, params.lstm, pipe, window[-1])
+        return pipe, dense(params.head, h)
+
+    return (lambda params: params.lstm), forward
+
+
+def _pipe_sata(cfg):
+    import jax.numpy as jnp
+
+    from jaxglove.nn import dense, lstm_cell, stiffness_aware_lstm, temporal_attention
+
+    def forward(params, pipe, window):
+        # The stiffness branch streams; the force LSTM reads s_hat of the whole window at every step,
+        # so it runs over the window once s_hat is known (jaxglove.nn.sata_lstm).
+        pipe, h = pipeline_advance(lstm_cell, params.stiffness.lstm, pipe, window[-1])
+        s_hat = dense(params.stiffness.head, h)
+        enhanced, _ = temporal_attention(params.attention,
+                                         stiffness_aware_lstm(params.force_lstm, window, s_hat, cfg.unroll))
+        return pipe, jnp.concatenate([dense(params.head, enhanced), s_hat])
+
+    return (lambda params: params.stiffness.lstm), forward
+
+
+def _pipe_bt(cfg):
+    import jax.numpy as jnp
+
+    from jaxglove.nn import bending_term, bt_lstm_cell, dense
+    from jaxglove.nn.bt import rho
+
+    def forward(params, pipe, window):
+        # jaxglove.nn.bending_gradient per row: the window in row j takes its step j + 1, whose base
+        # is (x_k - x_{k-1}) * (j + 1) / T, 0 at a window's first step.
+        t, b = window.shape[0], cfg.bending_index
+        steps = jnp.arange(1, t + 1, dtype=window.dtype)
+        grad = jnp.where(steps == 1, 0.0, window[-1, b] - window[max(t - 2, 0), b])
+        g = grad * steps / t
+        bts = [bending_term(g, rho(layer), cfg.eps) for layer in params.layers]
+        pipe, h = pipeline_advance(bt_lstm_cell, params.layers, pipe, window[-1], bts)
+        return pipe, dense(params.head, h)
+
+    return (lambda params: params.layers), forward
+
+
+#: Models whose recurrent layers stream (`pipeline_advance`): name -> builder of
+#: ``(layers(params), forward(params, pipe, window) -> (pipe, y))``.
+PIPELINED = {"lstm": _pipe_lstm, "lstm_boa": _pipe_lstm, "sata_lstm": _pipe_sata, "bt_lstm": _pipe_bt}
+
+
+class Stream(NamedTuple):
+    """`make_stream`'s pure pair: ``init(params) -> StreamState`` and
+    ``step(params, state, sample [F]) -> (state, y [Y])`` (``sample`` and ``y`` physical)."""
+
+    init: Callable
+    step: Callable
+
+
+def make_stream(model, normalizer) -> Stream:
+    """The streaming estimator of a model: one sample in, its window's estimate out.
+
+    For the models of `PIPELINED` (``lstm``, ``lstm_boa``, ``sata_lstm``, ``bt_lstm``) the state
+    also holds the recurrent layers of the ``T`` windows in flight (`pipeline_advance`), so each
+    sample costs one batched cell step per layer instead of ``T`` sequential ones (SATA-LSTM: the
+    stiffness branch; its force LSTM depends on the window's ``s_hat`` and runs over the window).
+    Other models evaluate ``model.predict`` on the window. Warm-up as `window_push` (the first
+    sample fills the window): the first step also fills the in-flight states as if the first sample
+    had been repeated (``T - 1`` advances, once). The output equals ``model.predict`` on
+    `StreamState.window` to float32 round-off.
+
+    Args:
+      model: a `jaxglove.nn.Model` (its ``config.window`` is ``T``).
+      normalizer: the run's `jaxglove.data.windows.Normalizer`.
+
+    Returns:
+      A `Stream`.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from jaxglove.nn import LSTMState
+
+    cfg = model.config
+    t = int(getattr(cfg, "window", 1) or 1)
+    nf = int(cfg.num_features)
+    x_mean, x_std, y_mean, y_std = (jnp.asarray(v, jnp.float32) for v in
+                                    (normalizer.x_mean, normalizer.x_std, normalizer.y_mean, normalizer.y_std))
+    if model.name in PIPELINED:
+        layers_of, forward = PIPELINED[model.name](cfg)
+    else:
+        layers_of, forward = (lambda params: ()), (lambda params, pipe, window: (pipe, model.predict(params, window)))
+
+    def zeros(params):
+        return tuple(LSTMState(*(jnp.zeros((t, l.w_hh.shape[1]), jnp.float32) for _ in "hc")) for l in layers_of(params))
+
+    def init(params) -> StreamState:
+        window, count = window_init(t, nf)
+        return StreamState(window, count, zeros(params))
+
+    def step(params, state: StreamState, sample):
+        xn = (jnp.asarray(sample, jnp.float32) - x_mean) / x_std
+        window, count = window_push(state.window, state.count, xn)
+
+        def fill():
+            return jax.lax.fori_loop(0, t - 1, lambda _, p: forward(params, p, window)[0], zeros(params))
+
+        pipe = jax.lax.cond(state.count == 0, fill, lambda: state.pipe)
+        pipe, y = forward(params, pipe, window)
+        return StreamState(window, count, pipe), y * y_std + y_mean
+
+    return Stream(init, step)
+
+
+# ----------------------------------------------------------------------------------------------------
 # Host wrappers (impure: device buffers, compiled executables)
 
 
 class _Streaming:
-    """Shared host side of `Estimator` and `ExportedEstimator`: the window state and `update`."""
+    """Shared host side of `Estimator` and `ExportedEstimator`: the stream state and `update`.
+
+    Subclasses set ``inputs``, ``targets``, ``window``, ``_zero_state() -> state`` (device arrays;
+    the count is ``state[1]``) and ``_call(state, sample) -> (state, y)``.
+    """
 
     inputs: tuple[str, ...]
     targets: tuple[str, ...]
     window: int
     _call: Callable
-
-    def _init_state(self) -> None:
-        import jax
-
-        buf, cnt = window_init(self.window, len(self.inputs))
-        self._buffer, self._count = jax.device_put(buf), jax.device_put(cnt)
-        self.last = None
+    _zero_state: Callable
 
     def reset(self) -> None:
         """Forgets every sample (the next one fills the window again)."""
-        self._init_state()
+        self._state = self._zero_state()
+        self.last = None
 
     @property
     def count(self) -> int:
         """Samples received since the last reset."""
-        return int(self._count)
+        return int(self._state[1])
 
     def update_all(self, sample: Sequence[float] | np.ndarray) -> np.ndarray:
         """Pushes one sample and returns the estimates of every target ``[Y]`` (physical units)."""
@@ -183,7 +359,7 @@ class _Streaming:
             raise JaxgloveError(
                 f"a sample must have {len(self.inputs)} values ({', '.join(self.inputs)}), got shape {x.shape}"
             )
-        self._buffer, self._count, y = self._call(self._buffer, self._count, x)
+        self._state, y = self._call(self._state, x)
         self.last = np.asarray(y)
         return self.last
 
@@ -198,14 +374,45 @@ class _Streaming:
         return np.stack([self.update_all(s) for s in np.asarray(samples, np.float32)])
 
 
+def _load_stream_run(run_dir: Any, which: str, unroll: int | None = None, window: int | None = None):
+    """`jaxglove.train.load_run` (or a loaded `Run`) with the model's ``unroll`` / ``window`` replaced."""
+    import dataclasses
+
+    import jax
+
+    from jaxglove.train import Run, load_run
+
+    run = run_dir if isinstance(run_dir, Run) else load_run(run_dir, which=which)
+    model, params, normalizer, config = run
+    if not all(hasattr(l, "shape") for l in jax.tree.leaves(params)):
+        raise JaxgloveError(f"model '{model.name}' has host-side parameters and cannot be streamed on device")
+    changes = {}
+    if unroll is not None and hasattr(model.config, "unroll"):
+        changes["unroll"] = int(unroll)
+    if window is not None:
+        if not hasattr(model.config, "window") or int(window) < 1:
+            raise JaxgloveError(f"model '{model.name}' has no window to change (or window {window} < 1)")
+        changes["window"] = int(window)
+    if changes:
+        from jaxglove.nn import get_model
+
+        model = get_model(model.name, config=dataclasses.replace(model.config, **changes))
+    return Run(model, params, normalizer, config)
+
+
 class Estimator(_Streaming):
     """Streaming estimator of a trained run, ahead-of-time compiled for one sample at a time.
+
+    The compiled step is `make_stream`'s with the parameters baked in as constants (XLA lays the
+    weights out for the step once, at compile time); the stream state stays on the device and is
+    donated to each call.
 
     Args:
       run_dir: a run directory of ``jaxglove train`` (or an already loaded `jaxglove.train.Run`).
       which: ``"best"`` or ``"latest"`` checkpoint.
-      unroll: if given, the model's ``unroll`` (``lax.scan`` unroll factor of its recurrences) for
-        this estimator; more unrolling is faster on CPU, numerically equal to round-off.
+      unroll: if given, the model's ``unroll`` (``lax.scan`` unroll factor of the recurrences that
+        run over the window: SATA-LSTM's force LSTM, models without a pipelined form); more
+        unrolling is faster on CPU and slower to compile, numerically equal to round-off.
       window: if given, a window length ``T`` other than the run's (recurrent models accept any
         ``T``; for latency studies such as the SATA paper's T = 20, 40, 60).
 
@@ -214,6 +421,8 @@ class Estimator(_Streaming):
       targets: the run's target channels (the first is returned by `update`).
       window: ``T``.
       model, params, normalizer, config: the loaded run.
+      stream: the pure `Stream` compiled here.
+      compile_s: seconds the ahead-of-time compilation took.
       last: ``[Y]`` estimates of the last update (None before any).
 
     Raises:
@@ -226,37 +435,22 @@ class Estimator(_Streaming):
     """
 
     def __init__(self, run_dir: Any, which: str = "best", unroll: int | None = None, window: int | None = None):
-        import dataclasses
-
         import jax
 
-        from jaxglove.train import Run, load_run
-
-        run = run_dir if isinstance(run_dir, Run) else load_run(run_dir, which=which)
-        model, params, normalizer, config = run
-        if not all(hasattr(l, "shape") for l in jax.tree.leaves(params)):
-            raise JaxgloveError(f"model '{model.name}' has host-side parameters and cannot be streamed on device")
-        changes = {}
-        if unroll is not None and hasattr(model.config, "unroll"):
-            changes["unroll"] = int(unroll)
-        if window is not None:
-            if not hasattr(model.config, "window") or int(window) < 1:
-                raise JaxgloveError(f"model '{model.name}' has no window to change (or window {window} < 1)")
-            changes["window"] = int(window)
-        if changes:
-            from jaxglove.nn import get_model
-
-            model = get_model(model.name, config=dataclasses.replace(model.config, **changes))
+        model, params, normalizer, config = _load_stream_run(run_dir, which, unroll, window)
         self.model, self.params, self.normalizer, self.config = model, params, normalizer, config
         self.inputs = tuple(config.inputs)
         self.targets = tuple(model.targets)
         self.window = int(getattr(model.config, "window", 1) or 1)
-        self.step = make_step(model.predict, normalizer)
-        buf, cnt = window_init(self.window, len(self.inputs))
+        self.stream = make_stream(model, normalizer)
+        state = self.stream.init(params)
         sample = jax.ShapeDtypeStruct((len(self.inputs),), np.float32)
-        self._compiled = jax.jit(self.step, donate_argnums=(1,)).lower(params, buf, cnt, sample).compile()
-        self._call = lambda b, c, x: self._compiled(self.params, b, c, x)
-        self._init_state()
+        t0 = time.perf_counter()
+        self._call = jax.jit(lambda st, x: self.stream.step(params, st, x), donate_argnums=0).lower(
+            state, sample).compile(compiler_options=COMPILER_OPTIONS or None)
+        self.compile_s = time.perf_counter() - t0
+        self._zero_state = lambda: jax.device_put(self.stream.init(params))
+        self.reset()
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -284,20 +478,17 @@ def export(run_dir: Any, out: str | Path, which: str = "best", platforms: Sequen
     import jax
     from jax import export as jexport
 
-    est = Estimator(run_dir, which=which)
-    params = est.params
+    model, params, normalizer, config = _load_stream_run(run_dir, which)
+    stream = make_stream(model, normalizer)
+    leaves, treedef = jax.tree.flatten(stream.init(params))
 
-    def step(buffer, count, sample):
-        return est.step(params, buffer, count, sample)
+    def step(*args):
+        state, y = stream.step(params, jax.tree.unflatten(treedef, args[:-1]), args[-1])
+        return (*jax.tree.leaves(state), y)
 
-    buf, cnt = window_init(est.window, len(est.inputs))
-    args = (
-        jax.ShapeDtypeStruct(buf.shape, buf.dtype),
-        jax.ShapeDtypeStruct(cnt.shape, cnt.dtype),
-        jax.ShapeDtypeStruct((len(est.inputs),), np.float32),
-    )
+    specs = [jax.ShapeDtypeStruct(l.shape, l.dtype) for l in leaves]
     kw = {} if platforms is None else {"platforms": tuple(platforms)}
-    exp = jexport.export(jax.jit(step), **kw)(*args)
+    exp = jexport.export(jax.jit(step), **kw)(*specs, jax.ShapeDtypeStruct((len(config.inputs),), np.float32))
     units = {}
     if not isinstance(run_dir, tuple):
         try:
@@ -315,13 +506,14 @@ def export(run_dir: Any, out: str | Path, which: str = "best", platforms: Sequen
         "format_version": EXPORT_FORMAT_VERSION,
         "jaxglove_version": __version__,
         "jax_version": jax.__version__,
-        "model": est.model.name,
-        "inputs": list(est.inputs),
+        "model": model.name,
+        "inputs": list(config.inputs),
         "units": units,
-        "targets": list(est.targets),
-        "window": est.window,
+        "targets": list(model.targets),
+        "window": int(getattr(model.config, "window", 1) or 1),
+        "state": [{"shape": list(l.shape), "dtype": str(l.dtype)} for l in leaves],
         "rate_hz": rate,
-        "normalizer": est.normalizer.to_dict(),
+        "normalizer": normalizer.to_dict(),
         "platforms": list(exp.platforms),
         "padding": "repeat_first",
     }
@@ -351,14 +543,25 @@ class ExportedEstimator(_Streaming):
 
     def __init__(self, meta: dict, exported: Any):
         import jax
+        import jax.numpy as jnp
 
         self.meta = meta
         self.inputs = tuple(meta["inputs"])
         self.targets = tuple(meta["targets"])
         self.window = int(meta["window"])
         self.exported = exported
-        self._call = jax.jit(exported.call)
-        self._init_state()
+        # format 1 streamed the window alone: state (window [T, F] f32, count [] i32)
+        spec = meta.get("state") or [{"shape": [self.window, len(self.inputs)], "dtype": "float32"},
+                                     {"shape": [], "dtype": "int32"}]
+        self._zero_state = lambda: tuple(jnp.zeros(v["shape"], v["dtype"]) for v in spec)
+        fn = jax.jit(exported.call)
+
+        def call(state, x):
+            out = fn(*state, x)
+            return tuple(out[:-1]), out[-1]
+
+        self._call = call
+        self.reset()
 
 
 def load_exported(path: str | Path) -> ExportedEstimator:
@@ -388,7 +591,7 @@ def load_exported(path: str | Path) -> ExportedEstimator:
         raise JaxgloveError(f"{path}: not a jaxglove export ({type(err).__name__})") from None
     if not isinstance(meta, dict) or meta.get("format") != EXPORT_FORMAT:
         raise JaxgloveError(f"{path}: not a jaxglove export (format tag missing)")
-    if meta.get("format_version") != EXPORT_FORMAT_VERSION:
+    if meta.get("format_version") not in (1, EXPORT_FORMAT_VERSION):
         raise JaxgloveError(f"{path}: export format version {meta.get('format_version')} is not supported")
     for key in ("inputs", "targets", "window"):
         if key not in meta:
