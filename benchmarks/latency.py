@@ -90,7 +90,8 @@ def run(quick: bool) -> list[dict]:
                 lat = _latency(run_dir, t, n)
                 j_s = lat["p50_ms"] / 1e3
                 dev = f"cpu: {cpu_name()}, 1 core pinned (of {os.cpu_count()})"
-                note = f"T={t}, p99 {lat['p99_ms']:.3f} ms, unroll {lat['unroll']}, untrained paper-size params"
+                note = (f"T={t}, p99 {lat['p99_ms']:.3f} ms, unroll {lat['unroll']}, compile {lat['compile_s']:.1f} s, "
+                        f"load average {os.getloadavg()[0]:.1f}, untrained paper-size params")
                 if name == "sata_lstm" and t in PAPER_S:
                     rows.append(_row(f"latency/{name}/T{t}", dev, j_s, "paper: SATA Titan RTX (reported, constant)",
                                      PAPER_S[t], note))

@@ -185,8 +185,53 @@ def grasp_commands(variant: str, n: int, seed: int, rate_hz: float, duration_s: 
     return np.asarray(cmds, np.float32), np.asarray(grasps, np.float32), np.asarray(thetas, np.float32)
 
 
+def hold_trials(variant: str, plant_params, n: int, seed: int, duration_s: float,
+                targets: tuple[float, float] = (2.0, 7.0)) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-loop trials for training: the hand-tuned PID on the plant's true force (`closed_loop`
+    with ``feedback="true"``) holds a random target for ``duration_s - 1`` s, then releases.
+
+    The estimator is not in these loops (a zero stand-in); the channels are the loop's own
+    (`channels`). Gains are the variant's `HAND_GAINS` scaled by a random factor in [0.6, 1.4] per
+    trial, so that the approach to the target varies.
+
+    Returns:
+      ``(x [n, S, F] channels, force [n, S] the sensor reading)``.
+    """
+    from jaxglove.plant import glove
+
+    rate = glove.make_model(variant).rate_hz
+    nf = len(INPUTS[variant])
+    ident = _Identity(np.zeros(nf, np.float32), np.ones(nf, np.float32), np.zeros(1, np.float32),
+                      np.ones(1, np.float32))
+    spec = LoopSpec(variant, _zero_estimate, ident, 1, feedback="true", pid=PID_CONFIGS[variant])
+    fn = _loop_fn(spec)
+    rng = np.random.default_rng(seed)
+    th = jnp.asarray((0.0, 0.0) if variant == "sata" else BT_THETA, jnp.float32)
+    xs, fs = [], []
+    for i in range(n):
+        tgt = step_target(float(rng.uniform(*targets)), duration_s, rate, hold_s=duration_s - 1.0)
+        scale = rng.uniform(0.6, 1.4)
+        gains = tuple(scale * g for g in HAND_GAINS[variant])
+        out = fn(plant_params, (), _as_gains(gains), tgt, th, jax.random.key(seed * 7919 + i), "true")
+        xs.append(np.asarray(out["channels"]))
+        fs.append(np.asarray(out["force"]))
+    return np.stack(xs), np.stack(fs)
+
+
+class _Identity(NamedTuple):
+    x_mean: Any
+    x_std: Any
+    y_mean: Any
+    y_std: Any
+
+
+def _zero_estimate(params, x):
+    return jnp.zeros((1,), jnp.float32)
+
+
 def training_dataset(variant: str = "sata", objects_: Sequence[str] | None = None, train_per_object: int = 6,
-                     test_per_object: int = 1, duration_s: float = 6.0, seed: int = 0, progress: bool = False):
+                     test_per_object: int = 1, duration_s: float = 6.0, seed: int = 0, progress: bool = False,
+                     holds_per_object: int = 0, hold_targets: tuple[float, float] = (2.0, 7.0)):
     """A dataset of random grasps on the glove plant whose inputs are `channels` (for control runs).
 
     Its channels are computed by the same function as the closed loop's, so an estimator trained on it
@@ -201,6 +246,12 @@ def training_dataset(variant: str = "sata", objects_: Sequence[str] | None = Non
       duration_s: seconds per trial.
       seed: commands and sensor noise.
       progress: print one line per object.
+      holds_per_object: additional training trials per object from the closed loop itself
+        (`hold_trials`): a PID on the plant's true force holds a random target drawn uniformly from
+        ``hold_targets`` (N) for ``duration_s - 1`` s, then releases. Open-loop ramps alone hold a
+        fixed command; the loop holds a force with a slowly creeping command, the regime the
+        estimator then works in.
+      hold_targets: range of the hold trials' targets (N).
 
     Returns:
       A `jaxglove.data.Dataset` of protocol ``variant``.
@@ -237,8 +288,15 @@ def training_dataset(variant: str = "sata", objects_: Sequence[str] | None = Non
             ys.append(np.stack(target, -1))
             trials.append(Trial(obj, "train" if i < train_per_object else "test",
                                 {"stiffness": k, "command_max": float(cmd[i, :, 0].max())}))
+        if holds_per_object:
+            hx, hf = hold_trials(variant, params, holds_per_object, seed * 1000 + j, duration_s, hold_targets)
+            for i in range(holds_per_object):
+                target = [hf[i]] if variant == "bt" else [hf[i], np.full_like(hf[i], k)]
+                xs.append(hx[i])
+                ys.append(np.stack(target, -1))
+                trials.append(Trial(obj, "train", {"stiffness": k, "closed_loop": True}))
         if progress:
-            print(f"[training_dataset] {variant} {obj}: {n} trials", flush=True)
+            print(f"[training_dataset] {variant} {obj}: {n} + {holds_per_object} trials", flush=True)
     lengths = [a.shape[0] for a in xs]
     offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     targets = ("force",) if variant == "bt" else ("force", "stiffness")

@@ -1,10 +1,12 @@
 """Real-time streaming estimation: one sensor sample in, one force estimate out.
 
-`Estimator` wraps a trained run (``jaxglove train``) for a control loop: it keeps the last ``T``
-samples of the run's input channels as a normalised ``[T, F]`` window on the device, shifts in each
-new sample, and evaluates the model with one ahead-of-time compiled call
-(``jax.jit(step).lower(...).compile()``). The pure pieces are `window_init`, `window_push` and
-`make_step`; the closed-loop controller (`jaxglove.control`) uses them inside its ``lax.scan``.
+`Estimator` wraps a trained run (``jaxglove train``) for a control loop: it keeps the stream state
+(`StreamState`: the last ``T`` samples of the run's input channels as a normalised ``[T, F]``
+window, and for the recurrent models of `PIPELINED` the states of the ``T`` windows in flight,
+`pipeline_advance`) on the device, and evaluates each new sample with one ahead-of-time compiled
+call (``jax.jit(step).lower(...).compile()``, the parameters baked in). The pure pieces are
+`make_stream`, `window_init`, `window_push` and `make_step` (the whole-window step); the closed-loop
+controller (`jaxglove.control`) uses the last three inside its ``lax.scan``.
 
 Warm-up (fewer than ``T`` samples so far): the window is padded by repeating the *first* sample
 (the buffer is filled with it when it arrives), so the first estimate is the model's output on a
@@ -12,17 +14,21 @@ constant window and an estimate is returned from the very first sample on. From 
 on the window holds exactly the last ``T`` samples and `Estimator.update` equals
 `jaxglove.train.predict` on the same window (to float32 round-off, see ``tests/test_realtime.py``).
 
-Deployment: `export` writes the step, with the parameters and the normalisation baked in, as a
-serialized `jax.export` artifact; `load_exported` runs it without importing the model or training
-code (only jax, numpy and this module). File format (a zip archive, stored uncompressed):
+Deployment: `export` writes `make_stream`'s step, with the parameters and the normalisation baked
+in, as a serialized `jax.export` artifact; `load_exported` runs it without importing the model or
+training code (only jax, numpy and this module). File format (a zip archive, stored uncompressed):
 
-* ``meta.json``: ``format`` (``"jaxglove-export"``), ``format_version`` (1), ``jaxglove_version``,
+* ``meta.json``: ``format`` (``"jaxglove-export"``), ``format_version`` (2), ``jaxglove_version``,
   ``jax_version``, ``model``, ``inputs`` (channel names in sample order), ``units``, ``targets``,
-  ``window`` ``T``, ``normalizer`` (``x_mean``, ``x_std``, ``y_mean``, ``y_std``; informational: the
-  artifact applies them itself), ``platforms``, ``rate_hz``, ``padding`` (``"repeat_first"``);
+  ``window`` ``T``, ``state`` (``shape`` and ``dtype`` of each state array, in the step's argument
+  order; the initial state is all zeros), ``normalizer`` (``x_mean``, ``x_std``, ``y_mean``,
+  ``y_std``; informational: the artifact applies them itself), ``platforms``, ``rate_hz``,
+  ``padding`` (``"repeat_first"``);
 * ``step.jaxexport``: ``jax.export.Exported.serialize()`` of
-  ``step(window [T, F] f32, count [] i32, sample [F] f32) -> (window, count, y [Y] f32)``, with
-  ``sample`` in physical units and ``y`` the estimates of ``targets`` in physical units.
+  ``step(*state, sample [F] f32) -> (*state, y [Y] f32)``, with ``sample`` in physical units and
+  ``y`` the estimates of ``targets`` in physical units; ``state[0]`` is the window ``[T, F]`` and
+  ``state[1]`` the sample count ``[]`` int32. Format 1 (still loaded) had the state
+  ``(window, count)`` only.
 
 Latency (`measure_latency`, ``jaxglove latency``): wall time per `Estimator.update`, host sample in,
 Python float out, on one CPU core. Pinning must happen before jax is imported: `pin_single_core` sets
@@ -387,12 +393,12 @@ def _load_stream_run(run_dir: Any, which: str, unroll: int | None = None, window
     if not all(hasattr(l, "shape") for l in jax.tree.leaves(params)):
         raise JaxgloveError(f"model '{model.name}' has host-side parameters and cannot be streamed on device")
     changes = {}
-    if unroll is not None and hasattr(model.config, "unroll"):
-        changes["unroll"] = int(unroll)
     if window is not None:
         if not hasattr(model.config, "window") or int(window) < 1:
             raise JaxgloveError(f"model '{model.name}' has no window to change (or window {window} < 1)")
         changes["window"] = int(window)
+    if unroll is not None and hasattr(model.config, "unroll"):
+        changes["unroll"] = int(unroll) or changes.get("window", model.config.window)
     if changes:
         from jaxglove.nn import get_model
 
@@ -411,8 +417,9 @@ class Estimator(_Streaming):
       run_dir: a run directory of ``jaxglove train`` (or an already loaded `jaxglove.train.Run`).
       which: ``"best"`` or ``"latest"`` checkpoint.
       unroll: if given, the model's ``unroll`` (``lax.scan`` unroll factor of the recurrences that
-        run over the window: SATA-LSTM's force LSTM, models without a pipelined form); more
-        unrolling is faster on CPU and slower to compile, numerically equal to round-off.
+        run over the window: SATA-LSTM's force LSTM, models without a pipelined form); 0: fully
+        unrolled (``T``). More unrolling is faster on CPU and slower to compile (SATA-LSTM at
+        T = 40: about 5 s at 8, 10-15 s at 40 on this CPU), numerically equal to round-off.
       window: if given, a window length ``T`` other than the run's (recurrent models accept any
         ``T``; for latency studies such as the SATA paper's T = 20, 40, 60).
 

@@ -58,6 +58,59 @@ def test_stream_equals_predict(run_dir, data, est):
     assert est.count == x.shape[0]
 
 
+@pytest.mark.parametrize("name,overrides", [
+    ("bt_lstm", {"hidden_size": 6, "num_layers": 2, "window": 5, "rho_init": 1.7}),
+    ("lstm", {"hidden_size": 5, "num_layers": 3, "window": 4}),
+    ("sata_lstm", {"hidden_size": 6, "stiffness_hidden_size": 5, "window": 5, "query_size": 3}),
+])
+def test_pipelined_stream_equals_predict_on_every_window(name, overrides):
+    # Against an independent reference: model.predict on the window that window_push holds, from
+    # the first sample (warm-up windows padded with the first sample) to well past T.
+    import jax
+
+    from jaxglove.data.windows import Normalizer
+    from jaxglove.nn import get_model
+
+    model = get_model(name, **overrides)
+    params = model.init(jax.random.key(1))
+    f, t = model.config.num_features, model.config.window
+    rng = np.random.default_rng(3)
+    xs = np.cumsum(rng.standard_normal((3 * t + 2, f)), 0).astype(np.float32)  # smooth-ish, BT gradients vary
+    norm = Normalizer.fit(xs, rng.standard_normal((10, 2 if name == "sata_lstm" else 1)))
+    assert name in realtime.PIPELINED
+    stream = realtime.make_stream(model, norm)
+    step = jax.jit(lambda st, x: stream.step(params, st, x))
+    state = stream.init(params)
+    buf, cnt = realtime.window_init(t, f)
+    predict = jax.jit(model.predict)
+    for k, x in enumerate(xs):
+        state, y = step(state, x)
+        buf, cnt = realtime.window_push(buf, cnt, (jnp.asarray(x) - norm.x_mean) / norm.x_std)
+        ref = predict(params, buf) * norm.y_std + norm.y_mean
+        np.testing.assert_allclose(np.asarray(y), np.asarray(ref), rtol=RTOL, atol=ATOL, err_msg=f"{name} sample {k}")
+    np.testing.assert_allclose(np.asarray(state.window), np.asarray(buf), rtol=1e-6, atol=1e-6)
+
+
+def test_pipeline_advance_is_the_stacked_lstm():
+    # T windows in flight fed one sample each equal stacked_lstm from the zero state on each window.
+    import jax
+
+    from jaxglove.nn import LSTMState, lstm_cell, stacked_lstm, stacked_lstm_init
+
+    t, f, h = 4, 3, 5
+    layers = stacked_lstm_init(jax.random.key(0), f, h, 2)
+    xs = jnp.asarray(np.random.default_rng(0).standard_normal((3 * t, f)), jnp.float32)
+    states = tuple(LSTMState(jnp.zeros((t, h)), jnp.zeros((t, h))) for _ in layers)
+    advance = jax.jit(lambda s, x: realtime.pipeline_advance(lstm_cell, layers, s, x))
+    reference = jax.jit(lambda w: stacked_lstm(layers, w)[-1])
+    for k in range(xs.shape[0]):
+        states, top = advance(states, xs[k])
+        if k >= t - 1:
+            ref = reference(xs[k - t + 1:k + 1])
+            np.testing.assert_allclose(np.asarray(top), np.asarray(ref), rtol=1e-6, atol=1e-6)
+    assert all(float(jnp.abs(s.h[0]).max()) == 0.0 for s in states)  # row 0: the next window's zero state
+
+
 def test_warmup_repeats_first_sample(est, data):
     x = _trial(data, 1)
     est.reset()

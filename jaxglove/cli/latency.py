@@ -23,8 +23,9 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("run_dir", metavar="RUN", help="run directory (jaxglove train)")
     p.add_argument("--window", type=int, default=None, metavar="T", help="window length T (default: the run's)")
-    p.add_argument("--unroll", type=int, default=8, metavar="K",
-                   help="lax.scan unroll of the recurrences (default 8; 1: as trained)")
+    p.add_argument("--unroll", type=int, default=0, metavar="K",
+                   help="lax.scan unroll of the recurrences that run over the window (default 0: fully "
+                   "unrolled; 1: as trained)")
     p.add_argument("-n", "--samples", type=int, default=2000, help="timed estimates (default 2000)")
     p.add_argument("--warmup", type=int, default=200, help="untimed estimates first (default 200)")
     p.add_argument("--core", type=int, default=None, help="CPU core to pin to (default: the last allowed)")
@@ -59,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
     est = realtime.Estimator(args.run_dir, unroll=args.unroll, window=args.window)
     lat = realtime.measure_latency(est, n=args.samples, warmup=args.warmup)
     res = {"p50_ms": lat.p50_ms, "p99_ms": lat.p99_ms, "mean_ms": lat.mean_ms, "n": lat.n,
-           "model": est.model.name, "window": est.window, "unroll": args.unroll, "core": core,
+           "model": est.model.name, "window": est.window, "unroll": getattr(est.model.config, "unroll", None),
+           "compile_s": est.compile_s, "core": core,
            "cpu": realtime.cpu_name(), "xla_flags": os.environ.get("XLA_FLAGS", "")}
     if args.json:
         print(json.dumps(res))
