@@ -59,6 +59,8 @@ from jaxglove.errors import JaxgloveError
 EXPORT_FORMAT = "jaxglove-export"
 EXPORT_FORMAT_VERSION = 2
 SINGLE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+#: XLA options of `Estimator`'s compile: 512-bit vectors (the matrix-vector products of the
+#: recurrences that run over the window are about 20 % faster on this AVX-512 Xeon, the step 5 %).
 COMPILER_OPTIONS: dict = {"xla_cpu_prefer_vector_width": 512}
 #: The SATA paper's reported time per estimate at T = 40 on a Titan RTX GPU (s), section IV.C.
 PAPER_SATA_T40_S = 0.0119
@@ -661,17 +663,23 @@ def measure_latency(est: _Streaming, n: int = 2000, warmup: int = 200, seed: int
 
 
 __all__ = [
+    "COMPILER_OPTIONS",
     "EXPORT_FORMAT",
     "Estimator",
     "ExportedEstimator",
     "Latency",
     "PAPER_SATA_T40_S",
+    "PIPELINED",
     "SINGLE_THREAD_XLA_FLAGS",
+    "Stream",
+    "StreamState",
     "export",
     "load_exported",
     "make_step",
+    "make_stream",
     "measure_latency",
     "pin_single_core",
+    "pipeline_advance",
     "window_init",
     "window_push",
 ]
