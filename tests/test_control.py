@@ -204,3 +204,14 @@ def test_cli_user_errors(run_dir, tmp_path, capsys):
     assert main(["control", "--run", str(run_dir), "--object", "O9"]) == 2
     err = capsys.readouterr().err
     assert err.count("jaxglove: error:") == 4 and "O9" in err
+
+
+def test_hold_trials_hold_the_force_with_the_loop_channels(o2):
+    # Closed-loop training trials: the PID on the true force reaches the target, then releases; the
+    # channels are the loop's (d_encoder is the encoder's difference, 0 at the first sample).
+    x, f = control.hold_trials("sata", o2, 1, 0, 2.0, targets=(3.0, 3.0))
+    assert x.shape == (1, 200, 7) and f.shape == (1, 200)
+    np.testing.assert_allclose(x[0, 1:, 5], np.diff(x[0, :, 3]), rtol=1e-5, atol=1e-9)
+    assert x[0, 0, 5] == 0.0
+    assert 2.4 < f[0, 95:100].mean() and f[0, :100].max() < 3.5  # near 3 N before the release at 1 s
+    assert abs(f[0, -10:].mean()) < 0.3  # released
