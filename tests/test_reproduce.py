@@ -64,3 +64,21 @@ def test_reproduce_rejects_unknown_models(tiny_sata):
     root, data, cfg = tiny_sata
     with pytest.raises(Exception, match="unknown model 'bt_lstm' for sata"):
         reproduce("sata", root / "bad", data=data, models=["bt_lstm"], config_dir=cfg)
+
+
+def test_sata_stiffness_table_pools_the_deformable_objects():
+    from types import SimpleNamespace
+
+    from jaxglove.train.reproduce import _sata_extras
+
+    ds = SimpleNamespace(trials=[], meta={"objects": {"O1": {}, "O2": {}, "O7": {"rigid": True}}})
+    per = {"O1": {"rmse": 3.0, "n": 1, "mape": 1.0}, "O2": {"rmse": 4.0, "n": 1, "mape": 2.0},
+           "O7": {"rmse": 100.0, "n": 2, "mape": 3.0}}
+    test = {"per_object": {o: {"rmse": 0.5, "n": 1} for o in per}, "targets": {"stiffness": {"rmse": 70.0}},
+            "per_object_stiffness": per, "worst_trials": []}
+    results = {"paper": "sata", "quick": True, "models": {"sata_lstm": {"rmse": 0.5, "mae": 0.4, "mape": 9.0, "unit": "N"}}}
+    _sata_extras(results, {"sata_lstm": {"test": test}}, ds, quick=True)
+    st = results["stiffness"]["sata_lstm"]
+    assert st["rmse_deformable"] == pytest.approx((0.5 * (9.0 + 16.0)) ** 0.5)  # O7 (rigid) left out
+    assert st["mape_per_object"] == {"O1": 1.0, "O2": 2.0, "O7": 3.0}
+    assert "| SATA-LSTM | 70.0 | 3.5 | 3.0 | 4.0 | 100.0 |" in tables_markdown(results)

@@ -267,9 +267,12 @@ def _sata_extras(results: dict, evals: dict, ds: Dataset, quick: bool) -> None:
         for k, e in evals.items():
             results["models"][k]["rmse_deformable"] = _pooled_rmse(e["test"]["per_object"], lambda o: o not in rigid)
     results["per_object"] = {k: {o: v["rmse"] for o, v in e["test"]["per_object"].items()} for k, e in evals.items()}
+    # Section IV-B reports the stiffness error of the deformable objects, within 7.1 % of their stiffness.
     results["stiffness"] = {
         k: {"rmse": e["test"]["targets"]["stiffness"]["rmse"],
-            "per_object": {o: v["rmse"] for o, v in e["test"].get("per_object_stiffness", {}).items()}}
+            "rmse_deformable": _pooled_rmse(e["test"]["per_object_stiffness"], lambda o: o not in rigid),
+            "per_object": {o: v["rmse"] for o, v in e["test"]["per_object_stiffness"].items()},
+            "mape_per_object": {o: v["mape"] for o, v in e["test"]["per_object_stiffness"].items()}}
         for k, e in evals.items() if "stiffness" in e["test"]["targets"]
     }
     results["repeat"] = {k: _metrics3(e["repeat"]) for k, e in evals.items() if "repeat" in e}
@@ -387,8 +390,12 @@ def tables_markdown(results: dict) -> str:
         if results.get("stiffness"):
             sobjs = sorted({o for d in results["stiffness"].values() for o in d["per_object"]})
             parts.append("\n## Stiffness estimation RMSE (N/m) per object (Section IV-B)\n")
-            parts.append(_table(["model", "all", *sobjs], [[labels.get(k, k), _n(d["rmse"], 1), *(_n(d["per_object"].get(o), 1) for o in sobjs)]
-                                                           for k, d in results["stiffness"].items()]))
+            parts.append(_table(["model", "all", "deformable", *sobjs],
+                                [[labels.get(k, k), _n(d["rmse"], 1), _n(d.get("rmse_deformable"), 1),
+                                  *(_n(d["per_object"].get(o), 1) for o in sobjs)] for k, d in results["stiffness"].items()]))
+            parts.append("\nMean absolute stiffness error, % of the object's stiffness (the paper: within 7.1 %)\n\n")
+            parts.append(_table(["model", *sobjs], [[labels.get(k, k), *(_n(d.get("mape_per_object", {}).get(o), 1) for o in sobjs)]
+                                                    for k, d in results["stiffness"].items()]))
         if results.get("repeat"):
             parts.append("\n## Repeatability: re-assembled system (Table V)\n")
             parts.append(_table(["model", "RMSE (N)", "MAE (N)", "MAPE (%)"],
