@@ -393,7 +393,7 @@ def tables_markdown(results: dict) -> str:
             parts.append(_table(["model", "all", "deformable", *sobjs],
                                 [[labels.get(k, k), _n(d["rmse"], 1), _n(d.get("rmse_deformable"), 1),
                                   *(_n(d["per_object"].get(o), 1) for o in sobjs)] for k, d in results["stiffness"].items()]))
-            parts.append("\nMean absolute stiffness error, % of the object's stiffness (the paper: within 7.1 %)\n\n")
+            parts.append("\nMean absolute stiffness error, % of the object's stiffness (the paper: within 7.1 %)\n")
             parts.append(_table(["model", *sobjs], [[labels.get(k, k), *(_n(d.get("mape_per_object", {}).get(o), 1) for o in sobjs)]
                                                     for k, d in results["stiffness"].items()]))
         if results.get("repeat"):
