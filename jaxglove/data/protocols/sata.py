@@ -30,9 +30,10 @@ and 2.5x the stiffest silicone keeps O7 the stiffest class without squeezing O1-
 of the normalised target's spread. Variability the actuator side does not observe (the real
 glove's trial-to-trial scatter): the object is placed against the thumb guard with a jitter of
 N(0, ``PLACEMENT_STD`` = 1 mm) along the grasp direction (``object_span``), and the wearer's passive
-finger stiffness is ``hand_stiffness`` x (1 + N(0, ``HAND_STIFFNESS_REL_STD`` = 0.2)) (clipped to
-[0.5, 1.5]; muscle tone and finger posture in the glove change between trials), so the same
-actuator signals map to different fingertip forces from trial to trial. Metadata per trial:
+finger stiffness is ``hand_stiffness`` x (1 + N(0, ``HAND_STIFFNESS_REL_STD`` = 0.05)) (clipped to
+[0.5, 1.5]; one seated user keeping a relaxed hand, Sec. III.B.2, so only small changes of muscle
+tone and finger posture in the glove between trials), so the same actuator signals map to slightly
+different fingertip forces from trial to trial. Metadata per trial:
 ``stiffness`` (N/m, float32-rounded, = the ``stiffness`` target), ``contact_stiffness`` (N/m, the
 plant's), ``rigid``, ``span`` (m), ``hand_stiffness`` (N m/rad), and ``reassembled`` for
 ``repeat``.
@@ -105,8 +106,9 @@ PULL = 0.094  # m of flexion wire (SATA Sec. III.B.2: "about 9.4 cm")
 EXT_RELEASE = 0.02  # m of extension wire released ("slightly release")
 PLACEMENT_STD = 0.001  # m, object placement jitter along the grasp direction (cylinder against the guard)
 #: Relative std of the wearer's passive finger stiffness per trial (``hand_stiffness`` x (1 + N(0, s))):
-#: muscle tone / co-contraction and finger posture inside the glove change from trial to trial.
-HAND_STIFFNESS_REL_STD = 0.2
+#: SATA Sec. III.B.2 has one user, seated, keeping a relaxed hand, so only small changes of muscle tone
+#: and finger posture inside the glove remain from trial to trial (a few % of the passive moment).
+HAND_STIFFNESS_REL_STD = 0.05
 
 #: The reassembled system of the ``repeat`` split: name -> ("add" | "mul", std or half-width).
 REPEAT_PERTURBATION = {
