@@ -82,3 +82,25 @@ def test_sata_stiffness_table_pools_the_deformable_objects():
     assert st["rmse_deformable"] == pytest.approx((0.5 * (9.0 + 16.0)) ** 0.5)  # O7 (rigid) left out
     assert st["mape_per_object"] == {"O1": 1.0, "O2": 2.0, "O7": 3.0}
     assert "| SATA-LSTM | 70.0 | 3.5 | 3.0 | 4.0 | 100.0 |" in tables_markdown(results)
+
+
+def test_orderings_and_their_margins():
+    from jaxglove.train.reproduce import _orderings
+
+    models = {"lr": {"rmse": 2.0, "rmse_deformable": 1.0}, "lstm": {"rmse": 1.0, "rmse_deformable": 1.0},
+              "lstm_stiffness": {"rmse": 0.5, "rmse_deformable": 1.0}, "sata_lstm": {"rmse": 1.1}}
+    holds, margins = _orderings("sata", {"models": models})
+    assert holds == {"sata_lstm < lstm": False, "lstm_stiffness < lstm": True, "lstm < lr": True,
+                     "sata_lstm < lstm_stiffness": False,
+                     "sata_lstm < lstm (deformable objects only)": None,
+                     "lstm_stiffness < lstm (deformable objects only)": False,  # a tie is not below
+                     "lstm < lr (deformable objects only)": False,
+                     "sata_lstm < lstm_stiffness (deformable objects only)": None}
+    assert margins["sata_lstm < lstm"] == pytest.approx(10.0) and margins["lstm < lr"] == pytest.approx(-50.0)
+    assert margins["lstm_stiffness < lstm (deformable objects only)"] == 0.0
+    assert margins["sata_lstm < lstm (deformable objects only)"] is None
+    bt = {"lstm": {"rmse": 1.0}, "lstm_boa": {"rmse": 0.8}, "bt_lstm": {"rmse": 0.8}}
+    holds, margins = _orderings("bt", {"models": bt})
+    assert holds == {"bt_lstm <= lstm_boa": True, "bt_lstm < lstm": True, "lstm_boa < lstm": True}
+    assert margins["bt_lstm < lstm"] == pytest.approx(-20.0)
+    assert _orderings("sgpn", {"models": {"sgpn": {"rmse": 1.0}}}) == ({}, {})

@@ -215,7 +215,7 @@ def reproduce(
     extra(results, evals, ds, quick=quick)
     if paper == "sata" and t_study and (models is None or "sata_lstm" in models):
         results["t_study"] = _t_study(ds, out, config_dir, quick, overrides, progress, wall)
-    results["orderings"] = _orderings(paper, results)
+    results["orderings"], results["ordering_margins_pct"] = _orderings(paper, results)
     wall["total_s"] = time.perf_counter() - t_all
     results["wall_time_s"] = {k: round(v, 2) for k, v in wall.items()}
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
@@ -330,26 +330,33 @@ def _t_study(ds, out: Path, config_dir: Path, quick: bool, overrides, progress, 
     return study
 
 
-def _orderings(paper: str, results: dict) -> dict:
-    m = {k: v["rmse"] for k, v in results["models"].items()}
+_SATA_CLAIMS = ("sata_lstm < lstm", "lstm_stiffness < lstm", "lstm < lr", "sata_lstm < lstm_stiffness")
 
-    def lt(a, b, le=False):
-        if a not in m or b not in m or m[a] is None or m[b] is None:
-            return None
-        return bool(m[a] <= m[b]) if le else bool(m[a] < m[b])
 
+def _claims(paper: str, results: dict) -> list[tuple[str, str, str, str, bool]]:
+    """The paper's orderings as ``(claim, model a, model b, RMSE key, a <= b suffices)``."""
     if paper == "sata":
-        out = {"sata_lstm < lstm": lt("sata_lstm", "lstm"), "lstm_stiffness < lstm": lt("lstm_stiffness", "lstm"),
-               "lstm < lr": lt("lstm", "lr"), "sata_lstm < lstm_stiffness": lt("sata_lstm", "lstm_stiffness")}
+        out = [(c, *c.split(" < "), "rmse", False) for c in _SATA_CLAIMS]
         if any("rmse_deformable" in v for v in results["models"].values()):
-            m = {k: v.get("rmse_deformable") for k, v in results["models"].items()}
-            out.update({f"{c} (deformable objects only)": lt(*c.split(" < ")) for c in
-                        ("sata_lstm < lstm", "lstm_stiffness < lstm", "lstm < lr", "sata_lstm < lstm_stiffness")})
+            out += [(f"{c} (deformable objects only)", *c.split(" < "), "rmse_deformable", False) for c in _SATA_CLAIMS]
         return out
     if paper == "bt":
-        return {"bt_lstm <= lstm_boa": lt("bt_lstm", "lstm_boa", le=True), "bt_lstm < lstm": lt("bt_lstm", "lstm"),
-                "lstm_boa < lstm": lt("lstm_boa", "lstm")}
-    return {}
+        return [("bt_lstm <= lstm_boa", "bt_lstm", "lstm_boa", "rmse", True),
+                ("bt_lstm < lstm", "bt_lstm", "lstm", "rmse", False), ("lstm_boa < lstm", "lstm_boa", "lstm", "rmse", False)]
+    return []
+
+
+def _orderings(paper: str, results: dict) -> tuple[dict, dict]:
+    """``({claim: holds}, {claim: 100 (RMSE_a - RMSE_b) / RMSE_b})``, None where a model is missing."""
+    holds, margins = {}, {}
+    for claim, a, b, key, le in _claims(paper, results):
+        ra, rb = (results["models"].get(k, {}).get(key) for k in (a, b))
+        if ra is None or rb is None:
+            holds[claim] = margins[claim] = None
+            continue
+        holds[claim] = bool(ra <= rb) if le else bool(ra < rb)
+        margins[claim] = 100.0 * (ra - rb) / rb
+    return holds, margins
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -454,7 +461,10 @@ def tables_markdown(results: dict) -> str:
             parts.append(_table(["test error", *(f.capitalize() for f in fingers)], rows))
     if results.get("orderings"):
         parts.append("\n## Orderings of the paper\n")
-        parts.append(_table(["claim", "holds"], [[k, "-" if v is None else ("yes" if v else "NO")] for k, v in results["orderings"].items()]))
+        margins = results.get("ordering_margins_pct", {})
+        parts.append(_table(["claim", "holds", "RMSE a vs b (%)"],
+                            [[k, "-" if v is None else ("yes" if v else "NO"), _n(margins.get(k), 1)]
+                             for k, v in results["orderings"].items()]))
     w = results.get("wall_time_s", {})
     parts.append("\n## Wall time (s)\n")
     parts.append(_table(["stage", "s"], [[k, _n(v, 1)] for k, v in w.items()]))
