@@ -8,7 +8,10 @@ measures the force. Sampling at 100 Hz.
 Trial timing (``jaxglove.plant.drives.sata_grasp_command``): rest 0.2 s, close 1.5 s (raised
 cosine), hold 1.5 s, release 1.5 s, rest 0.5 s = 5.2 s, 520 samples; ``--quick``: hold 0.8 s and
 final rest 0.3 s = 4.3 s, 430 samples. The current limit of the flexion motor stops it short of the
-9.4 cm on stiff objects, so the encoder travels further on softer ones (SATA Fig. 2).
+9.4 cm (at 6.6-6.9 cm on the default plant, 49.8 N of tension), the stiffer the object the shorter, so
+the encoder travels further on softer ones (SATA Fig. 2). The limit is the one that gives the paper's
+peak forces (O2 ~5 N, O5 ~7.5 N; simulated 6.0 and 6.6 N); reaching the full 9.4 cm would need ~1.2 A
+and 16-24 N (see ``docs/train.md``).
 
 Splits and counts (full / ``quick``):
 
