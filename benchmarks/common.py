@@ -6,6 +6,7 @@ repeats; ``ratio = peer_s / jaxglove_s`` (above 1: jaxglove is faster).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import statistics
 import time
@@ -77,15 +78,7 @@ def median_time(
     """
     for _ in range(warmup):
         sync(fn())
-    if min_time > 0:
-        while True:
-            t0 = time.perf_counter()
-            for _ in range(number):
-                out = fn()
-            sync(out)
-            if time.perf_counter() - t0 >= min_time or number >= 1 << 20:
-                break
-            number *= 2
+    number = _calibrate(fn, sync, min_time, number)
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -96,8 +89,8 @@ def median_time(
     return statistics.median(times)
 
 
-def _calibrate(fn: Callable[[], Any], sync: Callable[[Any], Any], min_time: float) -> int:
-    number = 1
+def _calibrate(fn: Callable[[], Any], sync: Callable[[Any], Any], min_time: float, number: int = 1) -> int:
+    """Calls per repeat: ``number`` doubled until one repeat takes at least ``min_time`` seconds."""
     while min_time > 0:
         t0 = time.perf_counter()
         for _ in range(number):
@@ -163,12 +156,10 @@ def set_threads(n: int | None) -> None:
         import torch
 
         torch.set_num_threads(n)
-        try:
+        with contextlib.suppress(RuntimeError):  # already set once in this process
             torch.set_num_interop_threads(1)
-        except RuntimeError:
-            pass
     except ImportError:
-        pass
+        return
 
 
 def row(name: str, jaxglove_s: float, peer: str, peer_s: float | None, device: str | None = None, **extra) -> dict:

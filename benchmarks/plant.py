@@ -13,28 +13,21 @@ from __future__ import annotations
 
 import json
 import os
-import statistics
 import sys
-import time
 
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from benchmarks.common import device_name
+from benchmarks.common import device_name, median_time
 from jaxglove.plant import drives, glove
 from jaxglove.plant._mjx import mjx
 
 
 def _median_time(fn, repeats):
-  fn()  # warm-up (compile)
-  times = []
-  for _ in range(repeats):
-    t = time.perf_counter()
-    fn()
-    times.append(time.perf_counter() - t)
-  return statistics.median(times)
+  """Median seconds of ``fn()``, which blocks until its work is done, after one warm-up (compile)."""
+  return median_time(fn, lambda _: None, repeats=repeats, warmup=1)
 
 
 def _glove_fn(batch, samples):

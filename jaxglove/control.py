@@ -45,6 +45,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxglove._plot import pyplot, save_png
 from jaxglove.errors import JaxgloveError
 from jaxglove.realtime import make_step, window_init
 
@@ -780,11 +781,7 @@ def plot_control(res: dict, path: str | Path, title: str | None = None) -> Path:
 
     Impure (writes an image; matplotlib's Agg backend).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True, gridspec_kw={"height_ratios": [2.2, 1]})
     tr = res["traces"]
     base = tr.get("estimate") or next(iter(tr.values()))
@@ -808,12 +805,7 @@ def plot_control(res: dict, path: str | Path, title: str | None = None) -> Path:
     g = res["gains"]
     ax.set_title(title or f"{res['variant']} {res['object']}: {res['target']:g} N step; PID kp {g['kp']:.3g} m/N, "
                  f"ki {g['ki']:.3g} m/(N s), kd {g['kd']:.3g} m s/N", fontsize=10)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_png(fig, path)
 
 
 def _fmt(v, nd):

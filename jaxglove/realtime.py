@@ -44,6 +44,7 @@ References:
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -690,11 +691,9 @@ def cpu_name() -> str:
     import platform
 
     name = platform.processor() or platform.machine()
-    try:
+    with contextlib.suppress(OSError):  # no /proc (not Linux): keep the platform's name
         with open("/proc/cpuinfo") as f:
             for line in f:
                 if line.startswith("model name"):
                     return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
     return name

@@ -67,6 +67,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from jaxglove._plot import pyplot, save_png
 from jaxglove.errors import JaxgloveError
 
 #: Sensor-noise parameters: zero while fitting (deterministic model), never fitted.
@@ -1065,11 +1066,7 @@ def plot_fit(result: FitResult, path: str | Path, sim: np.ndarray | None = None,
   Returns:
     The path.
   """
-  import matplotlib
-
-  matplotlib.use("Agg")
-  import matplotlib.pyplot as plt
-
+  plt = pyplot()
   p = result.problem
   if sim is None:
     sim = result.sim if result.sim is not None else fitted_signals(result)
@@ -1095,12 +1092,7 @@ def plot_fit(result: FitResult, path: str | Path, sim: np.ndarray | None = None,
   lines = [", ".join(items[i:i + 3]) for i in range(0, len(items), 3)]
   fig.suptitle(f"sysid ({result.variant}, {result.method}, objects {', '.join(result.objects)}): measured (grey) "
                f"vs fitted (red)\n" + "\n".join(lines), fontsize=8)
-  fig.tight_layout()
-  path = Path(path)
-  path.parent.mkdir(parents=True, exist_ok=True)
-  fig.savefig(path, dpi=110)
-  plt.close(fig)
-  return path
+  return save_png(fig, path)
 
 
 def write_report(result: FitResult, out: str | Path, plot: bool = True) -> dict:

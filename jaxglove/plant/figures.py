@@ -10,13 +10,13 @@ Run ``python -m jaxglove.plant.figures [out.png]`` (default ``docs/figures/hyste
 
 from __future__ import annotations
 
-import os
 import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxglove._plot import pyplot, save_png
 from jaxglove.plant import drives, glove
 
 SATA_STIFFNESS = (567.0, 1433.0, 1967.0)  # N/m, SATA Fig. 2
@@ -40,11 +40,7 @@ def hysteresis_data(bt_end_point: float = 0.04) -> dict[str, dict[str, np.ndarra
 
 def hysteresis_figure(path: str = "docs/figures/hysteresis.png", data: dict | None = None) -> str:
   """Make the hysteresis-loop PNG (3 stiffnesses, 3 sheath angles) and return its path."""
-  import matplotlib  # pylint: disable=g-import-not-at-top
-
-  matplotlib.use("Agg")
-  import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
-
+  plt = pyplot()
   data = hysteresis_data() if data is None else data
   fig, axes = plt.subplots(2, 3, figsize=(13, 7.5), constrained_layout=True)
   rows = [("sata", [f"k = {k:.0f} N/m" for k in SATA_STIFFNESS], "encoder (cm of wire)"),
@@ -64,9 +60,7 @@ def hysteresis_figure(path: str = "docs/figures/hysteresis.png", data: dict | No
       ax.legend(fontsize=8)
   axes[0, 1].set_title("SATA / NAME-TAG: object stiffness (cf. SATA Fig. 2)")
   axes[1, 1].set_title("BT / Exo-Glove Poly II: sheath bending (cf. BT Fig. 2(d)-(f))")
-  os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-  fig.savefig(path, dpi=110)
-  plt.close(fig)
+  save_png(fig, path, tight=False)
   return path
 
 

@@ -33,6 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxglove._plot import pyplot, save_png
 from jaxglove.errors import JaxgloveError
 from jaxglove.sweep import sharding as S
 
@@ -228,12 +229,9 @@ def _default(name: str):
 
 def plot_heatmap(res: dict, path: Path) -> None:
     """RMSE over the first two grid axes (mean over the others); a line for a one-axis grid."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from jaxglove.data.protocols import sata
+
+    plt = pyplot()
 
     keys = list(res["grid"])
     a = keys[0]
@@ -270,6 +268,4 @@ def plot_heatmap(res: dict, path: Path) -> None:
         ax.set_title(f"{res['model']}: force RMSE over the plant grid\n(training objects {min(soft):g}-{max(soft):g} N/m + rigid)", fontsize=9)
     else:
         ax.set_title(f"{res['model']}: force RMSE across the plant grid")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_png(fig, path, dpi=120)

@@ -9,6 +9,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from jaxglove._plot import pyplot, save_png
+
 
 def _fmt(v: Any) -> str:
     if v is None:
@@ -93,11 +95,7 @@ def _summary_by_first_axis(res: dict) -> list:
 def plot_train(res: dict, dataset, path: Path) -> None:
     """Left: test RMSE of every member against the first swept key (mean as a line); right: heatmap of
     that key's values x objects (in stiffness order) -> mean RMSE per object."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     axes = list(res["axes"])
     a = axes[0] if axes else None
     members = [m for m in res["members"] if m["metrics"].get("rmse") is not None]
@@ -137,6 +135,4 @@ def plot_train(res: dict, dataset, path: Path) -> None:
         ax1.set_title("mean RMSE per object")
     else:
         ax1.axis("off")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_png(fig, path, dpi=120)

@@ -29,6 +29,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from jaxglove._plot import pyplot, save_png
 from jaxglove.config import CONFIG_DIR
 from jaxglove.data.dataset import Dataset
 from jaxglove.errors import JaxgloveError
@@ -382,7 +383,7 @@ def tables_markdown(results: dict) -> str:
     models = results["models"]
     unit = next((v.get("unit") for v in models.values()), "")
     if paper in ("sata", "bt"):
-        parts.append(f"## Fingertip force estimation, test split (SATA Table III / BT Table I)\n")
+        parts.append("## Fingertip force estimation, test split (SATA Table III / BT Table I)\n")
         extra = any("rmse_deformable" in v for v in models.values())
         head = ["model", f"RMSE ({unit})", f"MAE ({unit})", "MAPE (%)"]
         if extra:
@@ -477,22 +478,15 @@ def tables_markdown(results: dict) -> str:
 
 def figures(paper: str, results: dict, evals: dict, ds: Dataset, runs: dict, out: Path) -> list[Path]:
     """Writes the paper's figures as PNG into ``out``; returns their paths."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from jaxglove.train import predict
+
+    plt = pyplot()
 
     labels = PAPERS[paper]["labels"]
     written = []
 
     def save(fig, name):
-        path = out / name
-        fig.tight_layout()
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
+        written.append(save_png(fig, out / name))
 
     test_ids = ds.trial_indices("test")
     if paper in ("sata", "bt"):
