@@ -66,6 +66,20 @@ def test_reproduce_rejects_unknown_models(tiny_sata):
         reproduce("sata", root / "bad", data=data, models=["bt_lstm"], config_dir=cfg)
 
 
+def test_model_overrides_reach_only_the_models_that_have_the_key(tiny_sata):
+    root, data, cfg = tiny_sata
+    out = root / "unroll"
+    reproduce("sata", out, data=data, models=["lr", "lstm"], config_dir=cfg, t_study=False,
+              overrides=["model.unroll=2", "epochs=1"])
+    lstm = json.loads((out / "runs" / "lstm" / "config.json").read_text())
+    lr = json.loads((out / "runs" / "lr" / "config.json").read_text())
+    assert lstm["model"]["unroll"] == 2 and lstm["epochs"] == 1
+    assert "unroll" not in lr["model"] and lr["epochs"] == 1
+    with pytest.raises(Exception, match="no model among lr, lstm has config key 'unrol'"):
+        reproduce("sata", root / "typo", data=data, models=["lr", "lstm"], config_dir=cfg, overrides=["model.unrol=2"])
+    assert not (root / "typo").exists()
+
+
 def test_sata_stiffness_table_pools_the_deformable_objects():
     from types import SimpleNamespace
 

@@ -30,7 +30,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from jaxglove._plot import pyplot, save_png
-from jaxglove.config import CONFIG_DIR
+from jaxglove.config import CONFIG_DIR, read_toml
 from jaxglove.data.dataset import Dataset
 from jaxglove.errors import JaxgloveError
 
@@ -81,11 +81,32 @@ EXTREMES_K = 5000
 QUICK_EXTREMES_K = 500
 
 
-def _overrides(paper: str, key: str, quick: bool, extra: Sequence[str]) -> list[str]:
+def _model_key(override: str) -> str | None:
+    """``K`` of a ``model.K=V`` override, else None."""
+    k = override.split("=", 1)[0].strip()
+    return k[len("model."):] if k.startswith("model.") else None
+
+
+def _applies(override: str, model_name: str) -> bool:
+    """Whether ``override`` reaches model ``model_name``: ``model.K=V`` only where its config has ``K``."""
+    from jaxglove.nn.registry import model_config_class
+
+    k = _model_key(override)
+    return k is None or k in model_config_class(model_name).__dataclass_fields__
+
+
+def _overrides(paper: str, key: str, quick: bool, extra: Sequence[str], model_name: str) -> list[str]:
     out: list[str] = []
     if quick:
         out += QUICK[paper].get("*", []) + QUICK[paper].get(key, [])
-    return out + list(extra)
+    return out + [o for o in extra if _applies(o, model_name)]
+
+
+def _check_model_overrides(extra: Sequence[str], model_names: Sequence[str]) -> None:
+    """A ``model.K`` override that no selected model has is a typo: say so (not silently dropped)."""
+    for o in extra:
+        if not any(_applies(o, m) for m in model_names):
+            raise JaxgloveError(f"--set {o}: no model among {', '.join(model_names)} has config key '{_model_key(o)}'")
 
 
 def _sub(d: dict, keys: Sequence[str]) -> dict:
@@ -147,11 +168,19 @@ def reproduce(
         raise JaxgloveError(f"unknown paper '{paper}' (choose from {', '.join(PAPERS)})")
     spec = PAPERS[paper]
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     config_dir = Path(config_dir) if config_dir else CONFIG_DIR
     progress = progress_fn or (lambda stage, info: None)
     wall: dict[str, float] = {}
     t_all = time.perf_counter()
+
+    selected = [(k, c) for k, c in spec["models"] if models is None or k in models]
+    if models is not None:
+        unknown = sorted(set(models) - {k for k, _ in spec["models"]})
+        if unknown:
+            raise JaxgloveError(f"unknown model '{unknown[0]}' for {paper} (choose from {', '.join(k for k, _ in spec['models'])})")
+    names = {k: read_toml(config_dir / f"{c}.toml").get("model", {}).get("name", k) for k, c in selected}
+    _check_model_overrides(overrides, list(names.values()))
+    out.mkdir(parents=True, exist_ok=True)
 
     # ---- data
     t0 = time.perf_counter()
@@ -171,11 +200,6 @@ def reproduce(
         raise JaxgloveError(f"{data_dir}: a '{ds.protocol}' dataset, not '{paper}'")
     wall["data_s"] = time.perf_counter() - t0
 
-    selected = [(k, c) for k, c in spec["models"] if models is None or k in models]
-    if models is not None:
-        unknown = sorted(set(models) - {k for k, _ in spec["models"]})
-        if unknown:
-            raise JaxgloveError(f"unknown model '{unknown[0]}' for {paper} (choose from {', '.join(k for k, _ in spec['models'])})")
     splits = [s for s in spec["splits"] if len(ds.trial_indices(s))]
     results: dict[str, Any] = {
         "paper": paper,
@@ -191,7 +215,7 @@ def reproduce(
     runs = {}
     for key, cfg_name in selected:
         t0 = time.perf_counter()
-        cfg = load_config(config_dir / f"{cfg_name}.toml", _overrides(paper, key, quick, overrides))
+        cfg = load_config(config_dir / f"{cfg_name}.toml", _overrides(paper, key, quick, overrides, names[key]))
         run_dir = out / "runs" / key
         progress("model", {"model": key, "epochs": cfg.epochs})
         if not _complete(run_dir, cfg.epochs):
@@ -309,7 +333,7 @@ def _t_study(ds, out: Path, config_dir: Path, quick: bool, overrides, progress, 
     study = {}
     for t in T_STUDY:
         t0 = time.perf_counter()
-        extra = _overrides("sata", "sata_lstm", quick, overrides)
+        extra = _overrides("sata", "sata_lstm", quick, overrides, "sata_lstm")
         if quick:  # a smaller study: all three T trained alike, with fewer epochs and windows
             extra = extra + QUICK["sata"]["t_study"]
         cfg = load_config(config_dir / "sata_lstm.toml", extra + [f"model.window={t}"])
