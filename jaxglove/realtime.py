@@ -239,8 +239,8 @@ def _pipe_sata(cfg):
         # so it runs over the window once s_hat is known (jaxglove.nn.sata_lstm).
         pipe, h = pipeline_advance(lstm_cell, params.stiffness.lstm, pipe, window[-1])
         s_hat = dense(params.stiffness.head, h)
-        enhanced, _ = temporal_attention(params.attention,
-                                         stiffness_aware_lstm(params.force_lstm, window, s_hat, cfg.unroll))
+        H_hat = stiffness_aware_lstm(params.force_lstm, window, s_hat, cfg.unroll, cfg.schedule)
+        enhanced, _ = temporal_attention(params.attention, H_hat)
         return pipe, jnp.concatenate([dense(params.head, enhanced), s_hat])
 
     return (lambda params: params.stiffness.lstm), forward

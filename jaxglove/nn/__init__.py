@@ -32,6 +32,7 @@ from jaxglove.nn.lstm import (
     lstm_regressor,
     stacked_lstm,
     stacked_lstm_init,
+    wavefront_lstm,
 )
 from jaxglove.nn.mlp import SGPN_TARGETS, FCConfig, SGPNConfig
 from jaxglove.nn.registry import MODELS, build_model, get_model, model_config_class
@@ -93,4 +94,5 @@ __all__ = [
     "stiffness_aware_lstm",
     "temporal_attention",
     "temporal_attention_init",
+    "wavefront_lstm",
 ]

@@ -173,3 +173,10 @@ def check_positive(cfg: Any, *names: str) -> None:
             bad = value < 1
         if bad:
             raise ConfigError(f"model.{name}: must be >= 1, got {value!r}")
+
+
+def check_choice(cfg: Any, name: str, choices: tuple[str, ...]) -> None:
+    """Raises `ConfigError` if field ``name`` of ``cfg`` is not one of ``choices``."""
+    value = getattr(cfg, name)
+    if value not in choices:
+        raise ConfigError(f"model.{name}: must be one of {', '.join(map(repr, choices))}, got {value!r}")

@@ -3,6 +3,11 @@
 Parameters follow PyTorch ``nn.LSTM``: per layer ``w_ih [4H, F]``, ``w_hh [4H, H]``, ``b_ih [4H]``,
 ``b_hh [4H]`` with the gates stacked in the order (i, f, g, o), so that `jaxglove.interop` ports a
 trained ``nn.LSTM`` by renaming keys.
+
+A stack of ``L`` layers over ``T`` steps runs in one of two schedules (`SCHEDULES`, the configs'
+``schedule`` key), with the same results up to round-off: ``"layers"`` runs the layers one after
+another (``L T`` sequential steps), ``"wavefront"`` runs layer ``l`` at time ``t`` in step
+``t + l - 1`` of one LSTM recurrence of width ``L H`` (``T + L - 1`` sequential steps, `wavefront_lstm`).
 """
 
 from __future__ import annotations
@@ -17,7 +22,10 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from jaxglove.config import ConfigError
-from jaxglove.nn.core import Dense, Model, Uniform, check_positive, dense, dense_spec, sample
+from jaxglove.nn.core import Dense, Model, Uniform, check_choice, check_positive, dense, dense_spec, sample
+
+#: The schedules of a stacked LSTM: layer after layer, or all layers in one wavefront recurrence.
+SCHEDULES = ("layers", "wavefront")
 
 
 class LSTMLayer(NamedTuple):
@@ -206,8 +214,85 @@ def lstm_layer(
     return hs, LSTMState(hs[-1], c_last)
 
 
+def append_constant(xs: Float[Array, "t f"], e: Float[Array, " e"]) -> Float[Array, "t f+e"]:
+    """``[x_t, e]`` for every step: the constant features ``e`` appended to each row of ``xs``."""
+    return jnp.concatenate([xs, jnp.broadcast_to(e, (xs.shape[0],) + e.shape)], axis=-1)
+
+
+def _wavefront_system(
+    params: tuple[LSTMLayer, ...], xs: Array, extra: Array | None
+) -> tuple[Float[Array, "4lh lh"], Float[Array, "t+l-1 4lh"]]:
+    """``(W, zx)`` of the wavefront recurrence of `wavefront_lstm`, gates laid out ``[4, L, H]``."""
+    n, t, h = len(params), xs.shape[0], params[0].w_hh.shape[1]
+    first = params[0]
+    x0 = xs if extra is None else append_constant(xs, extra)
+    zs = [jnp.pad(x0 @ first.w_ih.T + (first.b_ih + first.b_hh), ((0, n - 1), (0, 0)))]
+    step = jnp.arange(t + n - 1)[:, None]
+    is_input_gate = jnp.arange(4 * h) < h
+    for l, layer in enumerate(params[1:], 1):
+        z = layer.b_ih + layer.b_hh
+        if extra is not None:
+            z = z + layer.w_ih[:, h:] @ extra
+        # tanh(z / 2) is exactly -1 there: i = 0 exactly, so (h, c) stay exactly 0 and so do their tangents.
+        closed = jnp.asarray(jnp.finfo(z.dtype).min / 4, z.dtype)
+        zs.append(jnp.where((step < l) & is_input_gate, closed, z))
+    zx = jnp.stack([z.reshape(t + n - 1, 4, h) for z in zs], 2).reshape(t + n - 1, 4 * n * h)
+    zero = jnp.zeros((4, h, h), zx.dtype)
+    rows = []
+    for l, layer in enumerate(params):
+        blocks = [zero] * n
+        blocks[l] = layer.w_hh.reshape(4, h, h)
+        if l:
+            blocks[l - 1] = layer.w_ih[:, :h].reshape(4, h, h)
+        rows.append(jnp.concatenate(blocks, -1))
+    return jnp.stack(rows, 1).reshape(4 * n * h, n * h), zx
+
+
+def wavefront_lstm(
+    params: tuple[LSTMLayer, ...], xs: Float[Array, "t f"], extra: Float[Array, " e"] | None = None,
+    unroll: int | bool = 1,
+) -> Float[Array, "l t h"]:
+    """A stacked LSTM as one LSTM recurrence of width ``L H`` over ``T + L - 1`` steps (wavefront).
+
+    Layer ``l`` (1-based) takes its time step ``t`` in step ``tau = t + l - 1``: every step advances all
+    layers at once, each on the output its lower layer produced one step before. With the state
+    ``h_tau = [h^1_tau, h^2_{tau-1}, ..., h^L_{tau-L+1}]`` (and ``c`` alike) this is the LSTM recurrence
+    of `lstm_layer` (the same custom JVP, ``vmap`` and ``unroll``)
+
+        ``z_tau = zx_tau + W h_{tau-1}``, per gate ``k`` in (i, f, g, o):
+        ``W_k = [[W^1_hh,k, 0, ...], [U^2_k, W^2_hh,k, 0, ...], ..., [..., U^L_k, W^L_hh,k]]``,
+        ``zx_tau = [W^1_ih [x_tau, e] + b^1, b^2 + V^2 e, ..., b^L + V^L e]``,
+
+    ``W_ih^l = [U^l, V^l]`` split into the columns reading ``h^{l-1}`` and ``e``, ``b^l = b_ih^l + b_hh^l``,
+    ``x_tau`` zero after ``T``. Before its first step (``tau < l``) layer ``l``'s input gate gets a
+    large negative pre-activation, so ``i = 0`` exactly and its ``(h, c)`` stay exactly at the zero
+    initial state (the gate's derivative is exactly 0 too). Layer ``l``'s outputs are its block of
+    ``h_tau`` at ``tau = l .. T + l - 1``.
+
+    The sequential depth is ``T + L - 1`` steps instead of ``L T`` (launch-bound on a GPU), for
+    ``L^2`` instead of ``2 L - 1`` ``[H, 4H]`` blocks of recurrent matmul per step (the zero blocks).
+
+    Args:
+      params: one `LSTMLayer` per layer; layer 1 reads ``F + E``, the others ``H + E``.
+      xs: the sequence, ``[T, F]``.
+      extra: constant features ``e [E]`` appended to every layer's input (``sata_lstm``'s ``s_hat``),
+        or None.
+      unroll: ``jax.lax.scan`` unroll factor.
+
+    Returns:
+      Hidden states of every layer, ``[L, T, H]``, from a zero initial state; equal to the layers run
+      one after another (``stacked_lstm(..., schedule="layers")``) up to round-off.
+    """
+    n, t, h = len(params), xs.shape[0], params[0].w_hh.shape[1]
+    w, zx = _wavefront_system(params, xs, extra)
+    zero = jnp.zeros((n * h,), zx.dtype)
+    hs, _ = _recurrence(w, zx, zero, zero, unroll)
+    return jnp.stack([hs[l : l + t, l * h : (l + 1) * h] for l in range(n)])
+
+
 def stacked_lstm(
-    params: tuple[LSTMLayer, ...], xs: Float[Array, "t f"], unroll: int | bool = 1
+    params: tuple[LSTMLayer, ...], xs: Float[Array, "t f"], unroll: int | bool = 1, schedule: str = "layers",
+    extra: Float[Array, " e"] | None = None,
 ) -> Float[Array, "t h"]:
     """A stacked LSTM (``torch.nn.LSTM(F, H, num_layers)``) over one unbatched sequence.
 
@@ -215,6 +300,8 @@ def stacked_lstm(
       params: one `LSTMLayer` per layer, as `jaxglove.interop.from_torch_lstm` returns.
       xs: the sequence, ``[T, F]``.
       unroll: ``jax.lax.scan`` unroll factor.
+      schedule: ``"layers"`` (`lstm_layer` per layer) or ``"wavefront"`` (`wavefront_lstm`).
+      extra: constant features ``e [E]`` appended to every layer's input, or None.
 
     Returns:
       Hidden states of the top layer, ``[T, H]``, from a zero initial state.
@@ -226,8 +313,12 @@ def stacked_lstm(
       >>> stacked_lstm(params, jnp.ones((40, 7))).shape
       (40, 16)
     """
+    if schedule == "wavefront":
+        return wavefront_lstm(params, xs, extra, unroll)[-1]
+    if schedule != "layers":
+        raise ValueError(f"schedule must be one of {SCHEDULES}, got {schedule!r}")
     for layer in params:
-        xs, _ = lstm_layer(layer, xs, unroll=unroll)
+        xs, _ = lstm_layer(layer, xs if extra is None else append_constant(xs, extra), unroll=unroll)
     return xs
 
 
@@ -245,9 +336,11 @@ def lstm_regressor_spec(num_features: int, hidden_size: int, num_layers: int, nu
     )
 
 
-def lstm_regressor(params: LSTMRegressor, xs: Float[Array, "t f"], unroll: int | bool = 1) -> Array:
+def lstm_regressor(
+    params: LSTMRegressor, xs: Float[Array, "t f"], unroll: int | bool = 1, schedule: str = "layers"
+) -> Array:
     """``FC(h^top_T)``: the head applied to the top layer's hidden state at the last step."""
-    return dense(params.head, stacked_lstm(params.lstm, xs, unroll)[-1])
+    return dense(params.head, stacked_lstm(params.lstm, xs, unroll, schedule)[-1])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -263,6 +356,8 @@ class LSTMConfig:
       num_layers: stacked LSTM layers.
       targets: target channels; the head has ``len(targets)`` outputs.
       unroll: ``jax.lax.scan`` unroll factor (a speed knob; results are identical).
+      schedule: `SCHEDULES`: ``"layers"`` or ``"wavefront"`` (`wavefront_lstm`; a speed knob, results
+        equal up to round-off).
     """
 
     num_features: int = 7
@@ -271,6 +366,7 @@ class LSTMConfig:
     num_layers: int = 2
     targets: tuple[str, ...] = ("force",)
     unroll: int = 1
+    schedule: str = "layers"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -286,6 +382,7 @@ class LSTMBoAConfig(LSTMConfig):
 def build_lstm(cfg: LSTMConfig, name: str = "lstm") -> Model:
     """Builds the ``lstm`` (or ``lstm_boa``) `Model` from its config."""
     check_positive(cfg, "num_features", "window", "hidden_size", "num_layers", "unroll")
+    check_choice(cfg, "schedule", SCHEDULES)
 
     spec = lstm_regressor_spec(cfg.num_features, cfg.hidden_size, cfg.num_layers, len(cfg.targets))
 
@@ -293,7 +390,7 @@ def build_lstm(cfg: LSTMConfig, name: str = "lstm") -> Model:
         return sample(key, spec)
 
     def apply(params: LSTMRegressor, x: Float[Array, "t f"]) -> Float[Array, " y"]:
-        return lstm_regressor(params, x, cfg.unroll)
+        return lstm_regressor(params, x, cfg.unroll, cfg.schedule)
 
     if not cfg.targets:
         raise ConfigError("model.targets: must name at least one target")

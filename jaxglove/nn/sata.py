@@ -14,13 +14,15 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from jaxglove.nn.attention import TemporalAttention, temporal_attention, temporal_attention_spec
-from jaxglove.nn.core import Dense, ForceStiffness, Model, check_positive, dense, dense_spec, sample
+from jaxglove.nn.core import Dense, ForceStiffness, Model, check_choice, check_positive, dense, dense_spec, sample
 from jaxglove.nn.lstm import (
+    SCHEDULES,
     LSTMLayer,
     LSTMRegressor,
-    lstm_layer,
+    append_constant,
     lstm_regressor,
     lstm_regressor_spec,
+    stacked_lstm,
     stacked_lstm_spec,
 )
 
@@ -81,12 +83,9 @@ class SATAParams(NamedTuple):
     head: Dense
 
 
-def _append(xs: Array, s: Array) -> Array:
-    return jnp.concatenate([xs, jnp.broadcast_to(s, (xs.shape[0],) + s.shape)], axis=-1)
-
-
 def stiffness_aware_lstm(
-    layers: tuple[LSTMLayer, ...], xs: Float[Array, "t f"], s_hat: Float[Array, " 1"], unroll: int | bool = 1
+    layers: tuple[LSTMLayer, ...], xs: Float[Array, "t f"], s_hat: Float[Array, " 1"], unroll: int | bool = 1,
+    schedule: str = "layers",
 ) -> Float[Array, "t h1"]:
     """The SATA force LSTM: ``s_hat`` appended to the input of every layer and to the top output.
 
@@ -98,6 +97,7 @@ def stiffness_aware_lstm(
       xs: the window, ``[T, F]``.
       s_hat: the estimated stiffness, ``[1]``.
       unroll: ``jax.lax.scan`` unroll factor.
+      schedule: ``"layers"`` or ``"wavefront"`` (`jaxglove.nn.lstm.wavefront_lstm`, ``e = s_hat``).
 
     Returns:
       ``H_hat``, ``[T, H + 1]``.
@@ -106,9 +106,7 @@ def stiffness_aware_lstm(
       SATA-LSTM, section III.C.2 ("concatenated with the LSTM input x_{1:T} and hidden layer features
       H_{1:T} to form x_hat_{1:T} and H_hat_{1:T}").
     """
-    for layer in layers:
-        xs, _ = lstm_layer(layer, _append(xs, s_hat), unroll=unroll)
-    return _append(xs, s_hat)
+    return append_constant(stacked_lstm(layers, xs, unroll, schedule, extra=s_hat), s_hat)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -124,6 +122,7 @@ class SATAConfig:
       stiffness_num_layers: stiffness LSTM layers.
       query_size: size of the attention query ``q_T`` (the paper: 10).
       unroll: ``jax.lax.scan`` unroll factor.
+      schedule: ``"layers"`` or ``"wavefront"`` for both LSTMs (`jaxglove.nn.lstm.SCHEDULES`).
     """
 
     num_features: int = 7
@@ -134,9 +133,12 @@ class SATAConfig:
     stiffness_num_layers: int = 2
     query_size: int = 10
     unroll: int = 1
+    schedule: str = "layers"
 
 
-def sata_lstm(params: SATAParams, x: Float[Array, "t f"], unroll: int | bool = 1) -> ForceStiffness:
+def sata_lstm(
+    params: SATAParams, x: Float[Array, "t f"], unroll: int | bool = 1, schedule: str = "layers"
+) -> ForceStiffness:
     """SATA-LSTM on one unbatched window: stiffness, stiffness-aware LSTM, temporal attention, FC.
 
     ``s_hat = FC_s(LSTM_s(x)_T)``; ``H_hat = stiffness_aware_lstm(x, s_hat)``;
@@ -146,6 +148,7 @@ def sata_lstm(params: SATAParams, x: Float[Array, "t f"], unroll: int | bool = 1
       params: `SATAParams`.
       x: the window, ``[T, F]``.
       unroll: ``jax.lax.scan`` unroll factor.
+      schedule: ``"layers"`` or ``"wavefront"`` for both LSTMs.
 
     Returns:
       ``ForceStiffness(force [1], stiffness [1])``.
@@ -154,8 +157,8 @@ def sata_lstm(params: SATAParams, x: Float[Array, "t f"], unroll: int | bool = 1
       SATA-LSTM: "Learning Fingertip Force to Grasp Deformable Objects for Soft Wearable Robotic Glove
       With TSM", section III.C, Fig. 4.
     """
-    s_hat = lstm_regressor(params.stiffness, x, unroll)
-    H_hat = stiffness_aware_lstm(params.force_lstm, x, s_hat, unroll)
+    s_hat = lstm_regressor(params.stiffness, x, unroll, schedule)
+    H_hat = stiffness_aware_lstm(params.force_lstm, x, s_hat, unroll, schedule)
     enhanced, _ = temporal_attention(params.attention, H_hat)
     return ForceStiffness(dense(params.head, enhanced), s_hat)
 
@@ -166,6 +169,7 @@ def build_sata_lstm(cfg: SATAConfig) -> Model:
         cfg, "num_features", "window", "hidden_size", "num_layers", "stiffness_hidden_size",
         "stiffness_num_layers", "query_size", "unroll",
     )
+    check_choice(cfg, "schedule", SCHEDULES)
 
     d = cfg.hidden_size + 1
     spec = SATAParams(
@@ -179,7 +183,7 @@ def build_sata_lstm(cfg: SATAConfig) -> Model:
         return sample(key, spec)
 
     def apply(params: SATAParams, x: Float[Array, "t f"]) -> ForceStiffness:
-        return sata_lstm(params, x, cfg.unroll)
+        return sata_lstm(params, x, cfg.unroll, cfg.schedule)
 
     return Model("sata_lstm", cfg, TARGETS, (1.0, 1.0), init, apply, _predict(apply))
 
@@ -206,6 +210,7 @@ class LSTMStiffnessConfig:
       stiffness_hidden_size: stiffness LSTM units per layer.
       stiffness_num_layers: stiffness LSTM layers.
       unroll: ``jax.lax.scan`` unroll factor.
+      schedule: ``"layers"`` or ``"wavefront"`` for both LSTMs (`jaxglove.nn.lstm.SCHEDULES`).
     """
 
     num_features: int = 7
@@ -215,9 +220,12 @@ class LSTMStiffnessConfig:
     stiffness_hidden_size: int = 100
     stiffness_num_layers: int = 2
     unroll: int = 1
+    schedule: str = "layers"
 
 
-def lstm_stiffness(params: LSTMStiffnessParams, x: Float[Array, "t f"], unroll: int | bool = 1) -> ForceStiffness:
+def lstm_stiffness(
+    params: LSTMStiffnessParams, x: Float[Array, "t f"], unroll: int | bool = 1, schedule: str = "layers"
+) -> ForceStiffness:
     """LSTM+Stiffness: ``s_hat`` appended to the input of the first layer only.
 
     ``s_hat = FC_s(LSTM_s(x)_T)``; ``force = FC(LSTM([x_t, s_hat])_T)``.
@@ -226,6 +234,7 @@ def lstm_stiffness(params: LSTMStiffnessParams, x: Float[Array, "t f"], unroll: 
       params: `LSTMStiffnessParams`.
       x: the window, ``[T, F]``.
       unroll: ``jax.lax.scan`` unroll factor.
+      schedule: ``"layers"`` or ``"wavefront"`` for both LSTMs.
 
     Returns:
       ``ForceStiffness(force [1], stiffness [1])``.
@@ -234,8 +243,8 @@ def lstm_stiffness(params: LSTMStiffnessParams, x: Float[Array, "t f"], unroll: 
       SATA-LSTM paper, section IV ("LSTM model in which the estimated stiffness is appended to the
       initial input data").
     """
-    s_hat = lstm_regressor(params.stiffness, x, unroll)
-    return ForceStiffness(lstm_regressor(params.force, _append(x, s_hat), unroll), s_hat)
+    s_hat = lstm_regressor(params.stiffness, x, unroll, schedule)
+    return ForceStiffness(lstm_regressor(params.force, append_constant(x, s_hat), unroll, schedule), s_hat)
 
 
 def build_lstm_stiffness(cfg: LSTMStiffnessConfig) -> Model:
@@ -244,6 +253,7 @@ def build_lstm_stiffness(cfg: LSTMStiffnessConfig) -> Model:
         cfg, "num_features", "window", "hidden_size", "num_layers", "stiffness_hidden_size",
         "stiffness_num_layers", "unroll",
     )
+    check_choice(cfg, "schedule", SCHEDULES)
 
     spec = LSTMStiffnessParams(
         lstm_regressor_spec(cfg.num_features, cfg.stiffness_hidden_size, cfg.stiffness_num_layers, 1),
@@ -254,6 +264,6 @@ def build_lstm_stiffness(cfg: LSTMStiffnessConfig) -> Model:
         return sample(key, spec)
 
     def apply(params: LSTMStiffnessParams, x: Float[Array, "t f"]) -> ForceStiffness:
-        return lstm_stiffness(params, x, cfg.unroll)
+        return lstm_stiffness(params, x, cfg.unroll, cfg.schedule)
 
     return Model("lstm_stiffness", cfg, TARGETS, (1.0, 1.0), init, apply, _predict(apply))
