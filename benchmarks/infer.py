@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.common import paired_median, jax_sync, median_time, row, torch_device, torch_sync
-from benchmarks.train import MODELS, _models
+from benchmarks.train import MODELS, _models, knobs
 
 BATCHES = (1, 8192)
 
@@ -57,7 +57,7 @@ def bench_infer(model: Any, batch: int, quick: bool, seed: int = 0) -> dict:
         (lambda: predict(params, xj), jax_sync), (tfn, lambda _: torch_sync(dev)),
         repeats=repeats, warmup=warmup, min_time=min_time,
     )
-    note = f"B={batch}, T={model.config.window}"
+    note = f"B={batch}, T={model.config.window}, {knobs(model)}"
     if batch > 1:
         note += f"; jaxglove {batch / j_s:,.0f} windows/s, torch {batch / t_s:,.0f} windows/s"
     return row(f"infer_b{batch}/{model.name}", j_s, "torch eager (inference_mode)", t_s, note=note)

@@ -186,17 +186,26 @@ def epoch_data(model: Any, seed: int = 0, synthetic: bool = False) -> tuple[np.n
 
 
 def _models(names: tuple[str, ...]) -> list[Any]:
-    from jaxglove.nn import get_model
+    from jaxglove.nn import get_model, model_config_class
 
-    # JAXGLOVE_BENCH_UNROLL=k times every model with lax.scan unroll k (a sweep knob for the GPU).
+    # Sweep knobs for the GPU: JAXGLOVE_BENCH_UNROLL=k times every model with lax.scan unroll k,
+    # JAXGLOVE_BENCH_SCHEDULE=wavefront the models with a stacked-LSTM `schedule` with that one.
     over = {"unroll": int(os.environ["JAXGLOVE_BENCH_UNROLL"])} if os.environ.get("JAXGLOVE_BENCH_UNROLL") else {}
+    schedule = os.environ.get("JAXGLOVE_BENCH_SCHEDULE")
     out = []
     for name in names:
         try:
-            out.append(get_model(name, **over))
+            has = "schedule" in model_config_class(name).__dataclass_fields__
+            out.append(get_model(name, **over, **({"schedule": schedule} if schedule and has else {})))
         except Exception as e:  # noqa: BLE001 - a model not written yet is skipped, not a crash
             print(f"[train] skipping {name}: {type(e).__name__}: {e}", file=sys.stderr)
     return out
+
+
+def knobs(model: Any) -> str:
+    """The speed knobs of a row's note: ``unroll=k`` and, for stacked LSTMs, ``schedule=...``."""
+    c = model.config
+    return f"unroll={getattr(c, 'unroll', 1)}" + (f", schedule={c.schedule}" if hasattr(c, "schedule") else "")
 
 
 def bench_step(model: Any, quick: bool, batch: int = BATCH, seed: int = 0) -> dict:
@@ -227,7 +236,7 @@ def bench_step(model: Any, quick: bool, batch: int = BATCH, seed: int = 0) -> di
     j_s, t_s = paired_median(
         (jfn, jax_sync), (lambda: tstep(xt, yt), lambda _: torch_sync(dev)), repeats=repeats, warmup=3, min_time=min_time
     )
-    note = f"B={batch}, T={model.config.window}, unroll={getattr(model.config, 'unroll', 1)}"
+    note = f"B={batch}, T={model.config.window}, {knobs(model)}"
     return row(f"train_step/{model.name}", j_s, "torch eager", t_s, note=note)
 
 
@@ -295,7 +304,7 @@ def bench_epoch(model: Any, quick: bool, seed: int = 0) -> dict:
     torch_sync(dev)
     repeats = 3 if quick else 1
     j_s, t_s = paired_median((jfn, jax_sync), (tepoch, lambda _: torch_sync(dev)), repeats=repeats, warmup=0)
-    note = f"{full_steps} steps of B={BATCH} ({len(ends)} windows; {source})"
+    note = f"{full_steps} steps of B={BATCH} ({len(ends)} windows; {source}); {knobs(model)}"
     if steps != full_steps:
         note += f"; timed {steps} steps, extrapolated x{scale:.1f}"
     note += f"; jaxglove: {which} (one jitted lax.scan)"
@@ -403,8 +412,14 @@ def run(quick: bool, models: tuple[str, ...] = MODELS) -> list[dict]:
     return rows
 
 
-def variants(models: tuple[str, ...] = ("lstm", "sata_lstm"), unrolls: tuple[int, ...] = (1, 4), repeats: int = 5) -> list[dict]:
+def variants(
+    models: tuple[str, ...] = ("lstm", "sata_lstm"), unrolls: tuple[int, ...] = (1, 4),
+    schedules: tuple[str, ...] = ("layers", "wavefront"), repeats: int = 5, batched_vjp: bool = True,
+) -> list[dict]:
     """CPU time (``time.process_time``) of one B = 32 train step for each LSTM variant, in alternation.
+
+    Variants: ``model.predict`` under ``vmap`` for each stacked-LSTM schedule and unroll, and (with
+    ``batched_vjp``) the benchmark-local time-major custom VJP below for each unroll.
 
     Process CPU time, not wall time, so that a CPU shared with other work still gives usable numbers
     (run single-threaded: ``--threads 1``). Also times the same step inside a 16-step ``lax.scan`` to
@@ -426,10 +441,11 @@ def variants(models: tuple[str, ...] = ("lstm", "sata_lstm"), unrolls: tuple[int
         x = jnp.asarray(rng.standard_normal((BATCH, base.config.window, base.config.num_features), dtype=np.float32))
         y = jnp.asarray(rng.standard_normal((BATCH, len(base.targets)), dtype=np.float32))
         cands: dict[str, Callable] = {}
-        for u in unrolls:
-            m = get_model(name, unroll=u)
-            cands[f"vmap(model.predict) unroll={u}"] = lambda p, x, m=m: jax.vmap(m.predict, (None, 0))(p, x)
-        for u in unrolls:
+        for sch in schedules:
+            for u in unrolls:
+                m = get_model(name, unroll=u, schedule=sch)
+                cands[f"vmap(model.predict) {sch} unroll={u}"] = lambda p, x, m=m: jax.vmap(m.predict, (None, 0))(p, x)
+        for u in unrolls if batched_vjp else ():
             cands[f"time-major custom VJP unroll={u}"] = lambda p, x, u=u: batched[name](p, x, make_recurrence(u))
         opt = optimizer()
         fns = {}
@@ -494,12 +510,17 @@ if __name__ == "__main__":
     ap.add_argument("--variants", action="store_true", help="CPU time of the LSTM train-step variants")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--models", default="lstm,sata_lstm")
+    ap.add_argument("--unrolls", default="1,4", help="--variants: lax.scan unroll factors")
+    ap.add_argument("--schedules", default="layers,wavefront", help="--variants: stacked-LSTM schedules")
+    ap.add_argument("--repeats", type=int, default=5, help="--variants: alternated rounds (median)")
+    ap.add_argument("--no-batched-vjp", action="store_true", help="--variants: leave out the time-major variant")
     a = ap.parse_args()
     from benchmarks.common import set_threads
 
     set_threads(a.threads)
     if a.variants:
-        variants(tuple(a.models.split(",")))
+        variants(tuple(a.models.split(",")), tuple(int(u) for u in a.unrolls.split(",")),
+                 tuple(a.schedules.split(",")), a.repeats, not a.no_batched_vjp)
     else:
         from benchmarks.common import markdown_table
 

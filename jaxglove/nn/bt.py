@@ -11,8 +11,8 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from jaxglove.config import ConfigError
-from jaxglove.nn.core import Const, Dense, Model, check_positive, dense, dense_spec, sample
-from jaxglove.nn.lstm import LSTMState, lstm_layer_spec
+from jaxglove.nn.core import Const, Dense, Model, check_choice, check_positive, dense, dense_spec, sample
+from jaxglove.nn.lstm import SCHEDULES, LSTMState, lstm_layer_spec, wavefront_system
 
 
 class BTLSTMLayer(NamedTuple):
@@ -146,18 +146,21 @@ def bt_lstm_layer(
     Returns:
       Hidden states ``[T, H]`` from a zero initial state.
     """
-    h = params.w_hh.shape[1]
-    state = LSTMState(jnp.zeros((h,), xs.dtype), jnp.zeros((h,), xs.dtype))
     zx = xs @ params.w_ih.T + (params.b_ih + params.b_hh)
-    w_hh_t = params.w_hh.T
-    bts = bending_term(g, rho(params), eps)
+    return _bt_recurrence(params.w_hh, zx, bending_term(g, rho(params), eps)[:, None], unroll)
+
+
+def _bt_recurrence(w_hh: Array, zx: Array, bts: Array, unroll: int | bool) -> Array:
+    """``hs [T, H]`` of the BT-LSTM recurrence from the zero state; ``bts [T, 1]`` or one per unit ``[T, H]``."""
+    zero = jnp.zeros((w_hh.shape[1],), zx.dtype)
+    w_hh_t = w_hh.T
 
     def step(carry: LSTMState, inp: tuple[Array, Array]) -> tuple[LSTMState, Array]:
         z, bt = inp
         new = _bt_gates(z + carry.h @ w_hh_t, bt, carry.c)
         return new, new.h
 
-    _, hs = jax.lax.scan(step, state, (zx, bts), unroll=unroll)
+    _, hs = jax.lax.scan(step, LSTMState(zero, zero), (zx, bts), unroll=unroll)
     return hs
 
 
@@ -182,6 +185,7 @@ class BTLSTMConfig:
       eps: `bending_term` smoothing scale (normalised bending units).
       targets: target channels; the head has ``len(targets)`` outputs.
       unroll: ``jax.lax.scan`` unroll factor.
+      schedule: ``"layers"`` or ``"wavefront"`` (`jaxglove.nn.lstm.SCHEDULES`, see `bt_lstm`).
     """
 
     num_features: int = 8
@@ -193,11 +197,17 @@ class BTLSTMConfig:
     eps: float = 1e-3
     targets: tuple[str, ...] = ("force",)
     unroll: int = 1
+    schedule: str = "layers"
 
 
 def bt_lstm(params: BTLSTMParams, x: Float[Array, "t f"], bending_index: int = 6, eps: float = 1e-3,
-            unroll: int | bool = 1) -> Float[Array, " y"]:
+            unroll: int | bool = 1, schedule: str = "layers") -> Float[Array, " y"]:
     """BT-LSTM on one unbatched window: stacked BT-LSTM layers, FC on the last hidden state.
+
+    The ``"wavefront"`` schedule runs the ``L`` layers as one BT-LSTM recurrence of width ``L H``
+    over ``T + L - 1`` steps, the weights and inputs of `jaxglove.nn.lstm.wavefront_lstm`
+    (`jaxglove.nn.lstm.wavefront_system`) and a BT term per unit: layer ``l``'s ``BT^l_t`` in its
+    block at step ``t + l - 1``, 0 elsewhere (its ``c_{t-1}`` is 0 there).
 
     Args:
       params: `BTLSTMParams`.
@@ -205,6 +215,7 @@ def bt_lstm(params: BTLSTMParams, x: Float[Array, "t f"], bending_index: int = 6
       bending_index: column of the flexion bending angle.
       eps: `bending_term` smoothing.
       unroll: ``jax.lax.scan`` unroll factor.
+      schedule: ``"layers"`` (`bt_lstm_layer` per layer) or ``"wavefront"``.
 
     Returns:
       The force, ``[num_outputs]``.
@@ -213,6 +224,14 @@ def bt_lstm(params: BTLSTMParams, x: Float[Array, "t f"], bending_index: int = 6
       BT-LSTM paper, section III.C, Fig. 4.
     """
     g = bending_gradient(x, bending_index)
+    if schedule == "wavefront":
+        n, h = len(params.layers), params.layers[0].w_hh.shape[1]
+        w, zx = wavefront_system(params.layers, x, None)
+        bts = jnp.stack([jnp.pad(bending_term(g, rho(layer), eps), (l, n - 1 - l))
+                         for l, layer in enumerate(params.layers)], 1)
+        return dense(params.head, _bt_recurrence(w, zx, jnp.repeat(bts, h, 1), unroll)[-1, (n - 1) * h :])
+    if schedule != "layers":
+        raise ValueError(f"schedule must be one of {SCHEDULES}, got {schedule!r}")
     hs = x
     for layer in params.layers:
         hs = bt_lstm_layer(layer, hs, g, eps, unroll)
@@ -230,6 +249,7 @@ def bt_lstm_spec(cfg: BTLSTMConfig) -> BTLSTMParams:
 def build_bt_lstm(cfg: BTLSTMConfig) -> Model:
     """Builds the ``bt_lstm`` `Model`."""
     check_positive(cfg, "num_features", "window", "hidden_size", "num_layers", "unroll")
+    check_choice(cfg, "schedule", SCHEDULES)
     if not 0 <= cfg.bending_index < cfg.num_features:
         raise ConfigError(f"model.bending_index: {cfg.bending_index} is not a column of {cfg.num_features} inputs")
     if not cfg.rho_init > 0:
@@ -245,6 +265,6 @@ def build_bt_lstm(cfg: BTLSTMConfig) -> Model:
         return sample(key, spec)
 
     def apply(params: BTLSTMParams, x: Float[Array, "t f"]) -> Float[Array, " y"]:
-        return bt_lstm(params, x, cfg.bending_index, cfg.eps, cfg.unroll)
+        return bt_lstm(params, x, cfg.bending_index, cfg.eps, cfg.unroll, cfg.schedule)
 
     return Model("bt_lstm", cfg, tuple(cfg.targets), (1.0,) * len(cfg.targets), init, apply, apply)

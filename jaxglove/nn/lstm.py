@@ -219,10 +219,20 @@ def append_constant(xs: Float[Array, "t f"], e: Float[Array, " e"]) -> Float[Arr
     return jnp.concatenate([xs, jnp.broadcast_to(e, (xs.shape[0],) + e.shape)], axis=-1)
 
 
-def _wavefront_system(
+def wavefront_system(
     params: tuple[LSTMLayer, ...], xs: Array, extra: Array | None
 ) -> tuple[Float[Array, "4lh lh"], Float[Array, "t+l-1 4lh"]]:
-    """``(W, zx)`` of the wavefront recurrence of `wavefront_lstm`, gates laid out ``[4, L, H]``."""
+    """The recurrent weights and input pre-activations of `wavefront_lstm`'s recurrence.
+
+    Args:
+      params: one `LSTMLayer` (or a layer with the same four weights, `jaxglove.nn.BTLSTMLayer`) per layer.
+      xs: the sequence, ``[T, F]``.
+      extra: constant features ``[E]`` appended to every layer's input, or None.
+
+    Returns:
+      ``(W [4 L H, L H], zx [T + L - 1, 4 L H])``, both with the gates laid out ``[4, L, H]`` (gate,
+      layer, unit) and the state ``[L, H]``; ``zx`` includes both biases.
+    """
     n, t, h = len(params), xs.shape[0], params[0].w_hh.shape[1]
     first = params[0]
     x0 = xs if extra is None else append_constant(xs, extra)
@@ -284,7 +294,7 @@ def wavefront_lstm(
       one after another (``stacked_lstm(..., schedule="layers")``) up to round-off.
     """
     n, t, h = len(params), xs.shape[0], params[0].w_hh.shape[1]
-    w, zx = _wavefront_system(params, xs, extra)
+    w, zx = wavefront_system(params, xs, extra)
     zero = jnp.zeros((n * h,), zx.dtype)
     hs, _ = _recurrence(w, zx, zero, zero, unroll)
     return jnp.stack([hs[l : l + t, l * h : (l + 1) * h] for l in range(n)])

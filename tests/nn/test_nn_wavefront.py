@@ -7,7 +7,7 @@ import pytest
 
 from jaxglove.config import ConfigError
 from jaxglove.nn import build_model, get_model, lstm_layer, stacked_lstm, stacked_lstm_init, wavefront_lstm
-from jaxglove.nn.lstm import _recurrence, _wavefront_system, append_constant
+from jaxglove.nn.lstm import _recurrence, wavefront_system, append_constant
 
 T, F, H = 5, 2, 3
 
@@ -47,7 +47,7 @@ def test_upper_layers_stay_exactly_zero_before_their_first_step():
 
             @jax.jit
             def run():
-                w, zx = _wavefront_system(params, xs, extra)
+                w, zx = wavefront_system(params, xs, extra)
                 zero = jnp.zeros((3 * H,), xs.dtype)
                 hs, _ = _recurrence(w, zx, zero, zero, 1)
                 return hs, wavefront_lstm(params, xs, extra), layer_by_layer(params, xs, extra)
@@ -87,6 +87,7 @@ MODELS = {  # the stacks of 1, 2, 3 layers with and without the extra input: tes
     "lstm": dict(num_layers=3),
     "sata_lstm": dict(num_layers=2, stiffness_hidden_size=2, stiffness_num_layers=1, query_size=2),
     "lstm_stiffness": dict(num_layers=2, stiffness_hidden_size=2, stiffness_num_layers=1),
+    "bt_lstm": dict(num_layers=3, bending_index=1, rho_init=1.5),
 }
 
 
