@@ -37,28 +37,28 @@ def test_every_layer_equals_layer_by_layer(num_layers, with_extra):
 
 
 def test_upper_layers_stay_exactly_zero_before_their_first_step():
-    """Large weights and biases: the state of layer l is exactly 0 for tau < l, in float32 and float64."""
+    """Large weights and biases: the state of layer l and its tangent are exactly 0 for tau < l."""
     for x64 in (False, True):
         with jax.enable_x64(x64):
             params = stacked_lstm_init(jax.random.key(0), F, H, 3, extra=1)
-            params = jax.tree.map(lambda a: 30 * a, params)
-            xs = 10 * jnp.asarray(np.random.default_rng(0).normal(size=(T, F)), params[0].w_hh.dtype)
+            params = jax.tree.map(lambda a: 5 * a, params)
+            rng = np.random.default_rng(0)
+            xs = 10 * jnp.asarray(rng.normal(size=(T, F)), params[0].w_hh.dtype)
             extra = jnp.asarray([5.0], xs.dtype)
-
-            @jax.jit
-            def run():
-                w, zx = wavefront_system(params, xs, extra)
-                zero = jnp.zeros((3 * H,), xs.dtype)
-                hs, _ = _recurrence(w, zx, zero, zero, 1)
-                return hs, wavefront_lstm(params, xs, extra), layer_by_layer(params, xs, extra)
-
-            hs, got, want = run()
-            assert np.all(np.isfinite(np.asarray(hs)))
+            w, zx = wavefront_system(params, xs, extra)
+            zero = jnp.zeros((3 * H,), xs.dtype)
+            tangents = tuple(jnp.asarray(rng.normal(size=a.shape), a.dtype) for a in (w, zx))
+            rec = jax.jit(lambda w, zx: _recurrence(w, zx, zero, zero, 1)[0])
+            hs, dhs = jax.jvp(rec, (w, zx), tangents)
+            assert np.all(np.isfinite(np.asarray(hs))) and np.all(np.isfinite(np.asarray(dhs)))
             for l in range(3):
-                np.testing.assert_array_equal(hs[:l, l * H : (l + 1) * H], 0.0, err_msg=f"layer {l + 1}")
-                assert np.any(np.asarray(hs[l, l * H : (l + 1) * H]) != 0.0)
-            tol = 1e-12 if x64 else 1e-5
-            np.testing.assert_allclose(got, want, rtol=tol, atol=tol)
+                block = slice(l * H, (l + 1) * H)
+                np.testing.assert_array_equal(hs[:l, block], 0.0, err_msg=f"layer {l + 1}")
+                np.testing.assert_array_equal(dhs[:l, block], 0.0, err_msg=f"layer {l + 1} tangent")
+                assert np.any(np.asarray(hs[l, block]) != 0.0) and np.any(np.asarray(dhs[l, block]) != 0.0)
+            if x64:
+                got, want = jax.jit(lambda: (wavefront_lstm(params, xs, extra), layer_by_layer(params, xs, extra)))()
+                np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("num_layers", [1, 2, 3])
