@@ -42,8 +42,10 @@ def _setup(n_members: int, hidden: int, steps: int):
                            with_stiffness=False)
     ends = windows.window_ends(ds.offsets, np.arange(n_trials), WINDOW)[:n_win]
     nz = windows.Normalizer.fit(ds.x, ds.y)
-    # JAXGLOVE_BENCH_UNROLL=k: both sides with lax.scan unroll k (as in the train suite).
+    # JAXGLOVE_BENCH_UNROLL=k, JAXGLOVE_BENCH_SCHEDULE=wavefront: both sides so (as in the train suite).
     over = {"unroll": int(os.environ["JAXGLOVE_BENCH_UNROLL"])} if os.environ.get("JAXGLOVE_BENCH_UNROLL") else {}
+    if os.environ.get("JAXGLOVE_BENCH_SCHEDULE"):
+        over["schedule"] = os.environ["JAXGLOVE_BENCH_SCHEDULE"]
     model = get_model("lstm", hidden_size=hidden, num_layers=2, window=WINDOW, num_features=ds.x.shape[1], **over)
     seeds = np.arange(n_members, dtype=np.int32)
     lrs = np.asarray([1e-3, 3e-3][: max(1, min(2, n_members))] * n_members, np.float32)[:n_members]
@@ -93,7 +95,8 @@ def _bench(n_members: int, hidden: int, steps: int, repeats: int, width=None) ->
         return out
 
     t_sweep, t_seq = paired_median((sweep_epoch, jax_sync), (sequential_epochs, jax_sync), repeats=repeats, warmup=1)
-    return {"jaxglove_s": t_sweep, "peer_s": t_seq, "vmap_width": fns.width or m, "unroll": model.config.unroll}
+    return {"jaxglove_s": t_sweep, "peer_s": t_seq, "vmap_width": fns.width or m, "unroll": model.config.unroll,
+            "schedule": model.config.schedule}
 
 
 def run(quick: bool) -> list[dict]:
@@ -103,7 +106,7 @@ def run(quick: bool) -> list[dict]:
     n, hidden, steps, repeats = (8, 32, 16, 5) if quick else (32, 100, 64, 5)
     r = _bench(n, hidden, steps, repeats, default_width())
     return [row(f"sweep_n{n}/lstm", r["jaxglove_s"], "sequential", r["peer_s"], members=n,
-                model=f"lstm 2x{hidden}, T={WINDOW}, B={BATCH}, unroll {r['unroll']}", steps_per_epoch=steps, vmap_width=r["vmap_width"],
+                model=f"lstm 2x{hidden}, T={WINDOW}, B={BATCH}, unroll {r['unroll']}, {r['schedule']}", steps_per_epoch=steps, vmap_width=r["vmap_width"],
                 note="seconds per epoch of all members")]
 
 
