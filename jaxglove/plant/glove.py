@@ -83,10 +83,10 @@ _TABLE: dict[str, tuple[str, tuple[float, float], str, float, float]] = {
                      "box and glove)", 0.6, 0.3),
     "tendon_stiffness": ("N/m", (300.0, 5.0e4),
                          "series stiffness of each tendon branch (wire + glove fabric + rings)",
-                         2500.0, 1500.0),
+                         2.0e4, 1500.0),
     "flex_slack": ("m", (-0.01, 0.08),
                    "flexion wire slack at zero drive position (negative: pretension k_t |slack|)",
-                   0.030, 0.004),
+                   0.0637, 0.004),
     "ext_slack": ("m", (-0.01, 0.08), "extension wire slack at zero drive position", 0.0, 0.0),
     "proximal_compliance": ("1", (0.05, 0.95),
                             "share of the series compliance between drive and sheath friction (the "
@@ -104,7 +104,7 @@ _TABLE: dict[str, tuple[str, tuple[float, float], str, float, float]] = {
     "motor_viscous": ("N s/m", (0.0, 500.0), "gearbox viscous friction in wire coordinates",
                       60.0, 60.0),
     "current_limit": ("A", (0.05, 2.0), "motor driver current limit (sets the stall tension)",
-                      0.33, 0.33),
+                      0.5, 0.33),
     "position_gain": ("A/m", (10.0, 5000.0), "position loop proportional gain", 400.0, 400.0),
     "velocity_gain": ("A s/m", (0.0, 100.0), "position loop derivative gain", 12.0, 12.0),
     # BT linear actuators
