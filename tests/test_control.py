@@ -16,7 +16,7 @@ from jaxglove import control
 from jaxglove.cli import main
 from jaxglove.errors import JaxgloveError
 
-S = 50  # loop samples of every loop test (0.5 s at 100 Hz): one compilation
+S = 100  # loop samples of every loop test (1 s at 100 Hz: the flexion drive first takes up the wire slack): one compilation
 TINY_SATA = {"name": "sata_lstm", "hidden_size": 8, "stiffness_hidden_size": 8, "window": 8, "num_features": 7,
              "query_size": 4}
 
@@ -117,6 +117,14 @@ def test_closed_loop_true_feedback_pushes_force_up(loop, o2):
     np.testing.assert_array_equal(out["feedback"], out["force_true"])
 
 
+def test_true_feedback_reaches_6_n_on_o5(loop):
+    # SATA IV.G: 6 N on O5 was 80 % of its maximum grasp force; the plant must be able to apply it
+    # (the plant of before stalled at its current limit at 5.68 N).
+    out = _run(loop, control.object_params("sata", "O5"), value=6.0)
+    assert out["force_true"].max() > 5.95, out["force_true"].max()
+    assert out["command"].max() < control.PID_CONFIGS["sata"].u_max
+
+
 def test_in_loop_estimate_equals_streaming_estimator(loop, o2, run_dir):
     from jaxglove.realtime import Estimator
 
@@ -209,9 +217,10 @@ def test_cli_user_errors(run_dir, tmp_path, capsys):
 def test_hold_trials_hold_the_force_with_the_loop_channels(o2):
     # Closed-loop training trials: the PID on the true force reaches the target, then releases; the
     # channels are the loop's (d_encoder is the encoder's difference, 0 at the first sample).
-    x, f = control.hold_trials("sata", o2, 1, 0, 2.0, targets=(3.0, 3.0))
-    assert x.shape == (1, 200, 7) and f.shape == (1, 200)
+    # 3 s: the flexion drive first takes up the wire slack (about 0.6 s), then holds until 2 s.
+    x, f = control.hold_trials("sata", o2, 1, 0, 3.0, targets=(3.0, 3.0))
+    assert x.shape == (1, 300, 7) and f.shape == (1, 300)
     np.testing.assert_allclose(x[0, 1:, 5], np.diff(x[0, :, 3]), rtol=1e-5, atol=1e-9)
     assert x[0, 0, 5] == 0.0
-    assert 2.4 < f[0, 95:100].mean() and f[0, :100].max() < 3.5  # near 3 N before the release at 1 s
+    assert 2.4 < f[0, 190:200].mean() and f[0, :200].max() < 3.5  # near 3 N before the release at 2 s
     assert abs(f[0, -10:].mean()) < 0.3  # released

@@ -2,9 +2,11 @@
 
 SATA / NAME-TAG: two antagonistic DC motors (FAULHABER 1524 012SR class) with a gearhead and a spool of
 1 cm diameter (radius 5 mm). Each runs a position loop on its encoder whose output is a current
-command; the motor driver limits the current. The current limit is what makes the flexion motor
-stall on stiff objects: the position loop saturates where the wire tension balances the limited
-motor torque, so the encoder travels further on softer objects.
+command; the motor driver limits the current. With the SATA defaults (0.5 A: the 1524 012SR's stall
+torque at its 12 V nominal voltage, about 75 N of wire) the flexion motor nearly reaches its command
+on the silicone cylinders and approaches the stall only on the rigid one; where the tension
+balances the limited motor torque the position loop saturates and the motor stalls short of the
+command, the stiffer the object the shorter.
 
 BT / Exo-Glove Poly II: two linear actuators (Actuonix L16 class, non-backdrivable lead screw) with
 potentiometers, each a position servo with a speed limit and a force limit (the servo stops pushing

@@ -48,6 +48,11 @@ def test_sata_signals_span_the_papers_ranges(sata_real):
     e_rigid = _peaks(ds, "encoder", "train", ["O7"])
     assert e_soft.mean() > e_rigid.mean()
     assert 0.04 < e_rigid.min() and e_soft.max() < 0.0945
+    # The flexion motor reaches its command on the silicone (current below the driver's limit) and the
+    # hold tension carries the object; on the rigid PLA it approaches the stall tension.
+    limit = ds.meta["plant"]["current_limit"]
+    assert _peaks(ds, "current", "train", ["O1"]).max() < 0.85 * limit
+    assert _peaks(ds, "flex_tension", "train", ["O7"]).mean() > _peaks(ds, "flex_tension", "train", ["O1"]).mean() + 10.0
     # Forces rest near zero before the grasp, and tensions rise during it.
     for i in ds.trial_indices("test"):
         s = ds.trial_slice(i)

@@ -100,6 +100,17 @@ def test_sata_magnitudes(sata_grid):
   assert np.all((d > 1e-3) & (d < 1.2e-2)), f"object deformation at peak {d} m"
 
 
+def test_sata_silicone_holds_are_position_limited(sata_grid):
+  # The flexion motor reaches its position command on the silicone cylinders instead of stalling at
+  # its current limit, so the hold tension carries the object (SATA Fig. 2): it rises with stiffness.
+  j = 2
+  p = glove.default_params("sata")
+  hold = sata_grid["flex_tension_true"][:7, j].max(-1)
+  assert np.all(np.diff(hold) > 0.1), f"hold tension must rise with stiffness: {hold}"
+  current = sata_grid["current_true"][:7, j].max(-1)
+  assert np.all(current < 0.95 * float(p.current_limit)), f"silicone holds at the current limit: {current}"
+
+
 def test_tension_force_loops_enclose_area(sata_grid):
   for i in (0, 6):
     f, t = sata_grid["force_true"][i, 4], sata_grid["flex_tension_true"][i, 4]

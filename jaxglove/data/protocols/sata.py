@@ -7,11 +7,15 @@ measures the force. Sampling at 100 Hz.
 
 Trial timing (``jaxglove.plant.drives.sata_grasp_command``): rest 0.2 s, close 1.5 s (raised
 cosine), hold 1.5 s, release 1.5 s, rest 0.5 s = 5.2 s, 520 samples; ``--quick``: hold 0.8 s and
-final rest 0.3 s = 4.3 s, 430 samples. The current limit of the flexion motor stops it short of the
-9.4 cm (at 6.6-6.9 cm on the default plant, 49.8 N of tension), the stiffer the object the shorter, so
-the encoder travels further on softer ones (SATA Fig. 2). The limit is the one that gives the paper's
-peak forces (O2 ~5 N, O5 ~7.5 N; simulated 6.0 and 6.6 N); reaching the full 9.4 cm would need ~1.2 A
-and 16-24 N (see ``docs/train.md``).
+final rest 0.3 s = 4.3 s, 430 samples. On the default plant the 9.4 cm command first takes up the
+glove's 63.7 mm of wire slack, closes the fingers and then presses them into the object; on the six
+silicone cylinders the flexion motor (nearly) reaches its command (92-93 mm at the hold, its current
+below the driver's 0.5 A limit), so the hold is position-limited: the deformation is similar and the
+force grows with the object's stiffness (peak fingertip forces O1 ... O6 about 4.9, 5.4, 6.1, 7.2,
+7.5, 7.7 N: the paper's O2 ~5 N and O5 ~7.5 N, whose 80 % are its 4 N and 6 N force-control
+targets), and so does the hold tension (51-60 N); the encoder falls slightly with stiffness (the
+position loop's error). The rigid O7 (10.7 N) drives the motor toward its stall tension (75 N). See
+``docs/train.md`` for the plant candidates tried.
 
 Splits and counts (full / ``quick``):
 
