@@ -118,11 +118,11 @@ def test_closed_loop_true_feedback_pushes_force_up(loop, o2):
 
 
 def test_true_feedback_reaches_6_n_on_o5(loop):
-    # SATA IV.G: 6 N on O5 was 80 % of its maximum grasp force; the plant must be able to apply it
-    # (the plant of before stalled at its current limit at 5.68 N). The last 0.1 s, not the peak: the
-    # fingertip's impact on the object gives a transient spike.
+    # SATA IV.G: 6 N on O5 was 80 % of its maximum grasp force; the plant must be able to apply it (the
+    # plant of before stalled at its current limit: 5.73 N here, 5.68 N over 8 s). Judged on the last
+    # 0.1 s, not the peak: the fingertip's impact on the object gives a transient spike.
     out = _run(loop, control.object_params("sata", "O5"), value=6.0)
-    assert out["force_true"][-10:].mean() > 5.75, out["force_true"][-10:]
+    assert out["force_true"][-10:].mean() > 5.8, out["force_true"][-10:]
     assert out["command"].max() < control.PID_CONFIGS["sata"].u_max
 
 

@@ -27,6 +27,9 @@ START = {"mu": 0.12, "tendon_stiffness": 2400.0, "object_stiffness": 1500.0, "ob
 TIMING = {"start_s": 0.1, "grasp_s": 0.2, "hold_s": 0.35, "release_s": 0.2, "rest_s": 0.45}
 THETAS = (0.0, 0.643, 1.286, 1.929, 2.571, 3.214, 3.857, 4.5)  # rad, one sheath bending per trial (8 trials)
 PHASES = ({},)  # per-trial phase durations: all the dataset's here
+# The recorded plant (dataset.meta["plant"]), independent of the sata defaults: wire slack and current
+# limit of a soft-tendon glove, on which the 3 kN/m tendon of TRUE reaches the object within 9.4 cm.
+PLANT = {"flex_slack": 0.03, "current_limit": 0.33}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -136,7 +139,8 @@ def _sata_skeleton(n_trials=len(THETAS), obj="O4", stiffness=TRUE["object_stiffn
       units={c: ("A" if c == "current" else "m" if c == "encoder" else "N") for c in chans},
       x=np.zeros((n * n_trials, 5), np.float32), y=np.zeros((n * n_trials, 1), np.float32),
       time=np.tile(np.arange(n) / 100.0, n_trials), offsets=np.arange(n_trials + 1, dtype=np.int64) * n,
-      trials=trials, meta={"trial_timing_s": dict(TIMING), "command": {"pull_m": 0.094, "ext_release_m": 0.02}})
+      trials=trials, meta={"trial_timing_s": dict(TIMING), "command": {"pull_m": 0.094, "ext_release_m": 0.02},
+                           "plant": PLANT})
 
 
 def test_sata_trial_inputs_follow_dataset_timing():
