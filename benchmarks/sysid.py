@@ -37,6 +37,9 @@ START = {"mu": 0.12, "tendon_stiffness": 2400.0, "object_stiffness": 1500.0, "ob
 # the recovery problem of tests/test_sysid.py: 8 grasps with 0.2 s closing and release
 TIMING = {"start_s": 0.1, "grasp_s": 0.2, "hold_s": 0.35, "release_s": 0.2, "rest_s": 0.45}
 THETAS = (0.0, 0.643, 1.286, 1.929, 2.571, 3.214, 3.857, 4.5)
+# the recorded plant, independent of the sata defaults (as in tests/test_sysid.py): slack and current
+# limit of a soft-tendon glove, on which the 3 kN/m tendon of TRUE reaches the object within 9.4 cm
+PLANT = {"flex_slack": 0.03, "current_limit": 0.33}
 
 
 def _noise(sim, channels, rng):
@@ -75,7 +78,7 @@ def quick_dataset(seed: int = 0):
                    x=np.zeros((n * nt, 5), np.float32), y=np.zeros((n * nt, 1), np.float32),
                    time=np.tile(np.arange(n) / 100.0, nt), offsets=np.arange(nt + 1, dtype=np.int64) * n,
                    trials=trials, meta={"trial_timing_s": dict(TIMING),
-                                        "command": {"pull_m": 0.094, "ext_release_m": 0.02}})
+                                        "command": {"pull_m": 0.094, "ext_release_m": 0.02}, "plant": PLANT})
     gen = sysid.build_problem(skel, NAMES, list(range(nt)), scale={c: 1.0 for c in chans})
     z = sysid.to_unconstrained(gen, np.array([TRUE[k] for k in NAMES]))
     r, _ = sysid._compiled("exact")(gen, jnp.asarray(z[None], jnp.float32))
@@ -89,7 +92,7 @@ def full_dataset(seed: int = 0):
     from jaxglove.data.protocols import sata
 
     ds = sata.simulate(seed=seed, quick=True, objects=["O4"],
-                       plant_overrides={k: v for k, v in TRUE.items() if k != "object_stiffness"})
+                       plant_overrides={**PLANT, **{k: v for k, v in TRUE.items() if k != "object_stiffness"}})
     return ds.select(ds.trial_indices("train")[:4])
 
 
