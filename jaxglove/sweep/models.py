@@ -200,6 +200,7 @@ class Member:
     val_ids: np.ndarray
     train_ends: np.ndarray
     val_ends: np.ndarray
+    val_weights: tuple
 
     def group_key(self) -> str:
         c = self.cfg
@@ -215,7 +216,7 @@ def prepare_member(index: int, overrides: dict, cfg: TrainConfig, dataset: Datas
     """
     p = prepare(cfg, dataset, label=f"member {index}")
     return Member(index, overrides, p.cfg, p.net, p.window, p.input_names, p.weights, p.normalizer, p.train_ids,
-                  p.val_ids, p.train_ends, p.val_ends)
+                  p.val_ids, p.train_ends, p.val_ends, p.val_weights)
 
 
 def member_configs(spec, overrides: Sequence[str] = ()) -> list[tuple[dict, TrainConfig]]:
@@ -309,8 +310,9 @@ def train_group(members: Sequence[Member], dataset: Dataset, mesh=None, progress
     ends = _stack([m.train_ends for m in mem], np.int32)
     vb, vm = zip(*(pad_batches(m.val_ends, cfg0.eval_batch_size) for m in mem))
     vb, vm = _stack(vb, np.int32), _stack(vm, np.float32)
+    vw = _stack([m.val_weights for m in mem], np.float32)
     has_val = vb.shape[1] > 0
-    hyper, norm, ends, vb, vm = S.shard_leading((hyper, norm, ends, vb, vm), mesh)
+    hyper, norm, ends, vb, vm, vw = S.shard_leading((hyper, norm, ends, vb, vm, vw), mesh)
 
     t0 = time.perf_counter()
     params, opt_state = fns.init(hyper.seed)
@@ -325,7 +327,7 @@ def train_group(members: Sequence[Member], dataset: Dataset, mesh=None, progress
     for epoch in range(epochs):
         te = time.perf_counter()
         params, opt_state, loss = fns.epoch(params, opt_state, hyper, norm, jnp.asarray(epoch, jnp.int32), x, y, ends)
-        val = fns.val(params, norm, hyper.loss_weights, x, y, vb, vm) if has_val else loss
+        val = fns.val(params, norm, vw, x, y, vb, vm) if has_val else loss
         loss_h = np.asarray(loss, np.float64)
         val_h = np.asarray(val, np.float64)
         bad = ~(np.isfinite(loss_h) & np.isfinite(val_h))

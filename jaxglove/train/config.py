@@ -37,6 +37,10 @@ class TrainConfig:
       stride: step between consecutive training windows of a trial (1: every window).
       noise_std: std of Gaussian noise added to the normalised training inputs (augmentation; 0: off).
       loss_weights: per-target loss weights replacing the model's ``loss_weights`` (default: model's).
+      val_weights: per-target weights of the validation loss that picks the best checkpoint (default:
+        the loss weights). ``[1, 0]`` for ``sata_lstm`` and ``lstm_stiffness`` keeps the epoch with the
+        lowest validation *force* error: they train on the joint loss of eq. (3), but they are force
+        estimators, and on standardised targets the stiffness term is ~98 % of the joint loss.
       eval_batch_size: windows per batch for validation and evaluation.
       checkpoint_every: epochs between checkpoints; each writes the latest state and, if a better
         epoch came since the last one, that epoch's state (kept in device memory until then), so the
@@ -57,6 +61,7 @@ class TrainConfig:
     stride: int = 1
     noise_std: float = 0.0
     loss_weights: tuple[float, ...] | None = None
+    val_weights: tuple[float, ...] | None = None
     eval_batch_size: int = 1024
     checkpoint_every: int = 1
     fit_max_windows: int = 50_000

@@ -244,6 +244,7 @@ class Prepared(NamedTuple):
     normalizer: windows.Normalizer
     train_ends: np.ndarray
     val_ends: np.ndarray
+    val_weights: tuple[float, ...]
 
 
 def prepare(cfg: TrainConfig, dataset: Dataset, label: str = "") -> Prepared:
@@ -275,6 +276,12 @@ def prepare(cfg: TrainConfig, dataset: Dataset, label: str = "") -> Prepared:
         raise JaxgloveError(
             f"{where}loss_weights has {len(weights)} values but model '{net.name}' has {len(net.targets)} targets"
         )
+    val_weights = tuple(float(v) for v in cfg.val_weights) if cfg.val_weights else weights
+    if len(val_weights) != len(net.targets) or not any(v > 0 for v in val_weights) or min(val_weights) < 0:
+        raise JaxgloveError(
+            f"{where}val_weights {list(val_weights)}: need {len(net.targets)} values >= 0, one of them > 0 "
+            f"(targets {', '.join(net.targets)})"
+        )
     train_all = dataset.trial_indices("train")
     if len(train_all) == 0:
         raise JaxgloveError("the dataset has no 'train' trials")
@@ -286,7 +293,7 @@ def prepare(cfg: TrainConfig, dataset: Dataset, label: str = "") -> Prepared:
     if len(train_ends) == 0:
         raise JaxgloveError(f"{where}no training window of length {window} fits in the training trials")
     return Prepared(cfg, net, window, input_names, x_raw, y_raw, weights, train_ids, val_ids, normalizer,
-                    train_ends, val_ends)
+                    train_ends, val_ends, val_weights)
 
 
 def select_channels(dataset: Dataset, inputs: Sequence[str] | None, targets: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -415,7 +422,7 @@ def train(
         model = {"name": model}
     cfg = TrainConfig(protocol=protocol or dataset.protocol, epochs=epochs, model=dict(model), **options)
     (cfg, net, window, input_names, x_raw, y_raw, weights, train_ids, val_ids, normalizer, train_ends,
-     val_ends) = prepare(cfg, dataset)
+     val_ends, val_weights) = prepare(cfg, dataset)
 
     run = None
     if run_dir is not None:
@@ -436,7 +443,7 @@ def train(
         )
 
     if not net.trainable:
-        return _fit(net, cfg, dataset, x_raw, y_raw, normalizer, train_ends, val_ends, window, weights, run,
+        return _fit(net, cfg, dataset, x_raw, y_raw, normalizer, train_ends, val_ends, window, val_weights, run,
                     train_ids, val_ids, progress_fn)
 
     tx = optimizer(cfg.learning_rate, cfg.weight_decay)
@@ -447,7 +454,7 @@ def train(
     val_b, val_m = jnp.asarray(val_b), jnp.asarray(val_m)
     epoch_fn = _epoch_fn(net.name, net.config, cfg.learning_rate, cfg.weight_decay, cfg.batch_size, window,
                          cfg.noise_std, weights)
-    val_loss_fn, _ = _eval_fns(net.name, net.config, window, weights)
+    val_loss_fn, _ = _eval_fns(net.name, net.config, window, val_weights)
 
     start = 0
     best_val, best_epoch = math.inf, -1

@@ -118,3 +118,24 @@ def test_noise_and_missing_channels_are_checked(tiny_ds, tiny_cfg):
         loop.train(tiny_ds, model=TINY_LSTM, inputs=["x0", "x1"], **TINY)
     with pytest.raises(Exception, match="protocol 'bt'"):
         loop.train(tiny_ds, model=TINY_LSTM, protocol="bt", **TINY)
+
+
+def test_val_weights_pick_the_checkpoint_on_the_force_term(tiny_cfg):
+    TINY_LSTM, TINY = tiny_cfg
+    ds = synthetic_dataset(n_objects=3, trials_per_object=6, test_per_object=2, length=60, with_stiffness=True)
+    model = {**TINY_LSTM, "targets": ["force", "stiffness"]}
+    res = loop.train(ds, model=model, val_weights=(1.0, 0.0), **TINY)
+    assert res.config.val_weights == (1.0, 0.0)
+    # the logged validation loss is the force term alone, recomputed independently from the final params
+    p = loop.prepare(res.config, ds)
+    vb, vm = (jnp.asarray(a) for a in loop.pad_batches(p.val_ends, 1024))
+    xn, yn = jnp.asarray(p.normalizer.x(p.x)), jnp.asarray(p.normalizer.y(p.y))
+    force_only, _ = loop.make_eval_fn(res.model, 8, (1.0, 0.0))
+    joint, _ = loop.make_eval_fn(res.model, 8, (1.0, 1.0))
+    last = res.history[-1]["val_loss"]
+    np.testing.assert_allclose(last, float(force_only(res.params, xn, yn, vb, vm)), rtol=1e-5)
+    assert abs(last - float(joint(res.params, xn, yn, vb, vm))) > 1e-3
+    assert res.best_epoch == int(np.argmin([h["val_loss"] for h in res.history]))
+    for bad in ((1.0,), (0.0, 0.0), (1.0, -1.0)):
+        with pytest.raises(Exception, match="val_weights"):
+            loop.train(ds, model=model, val_weights=bad, **TINY)
