@@ -63,9 +63,9 @@ QUICK: dict[str, dict[str, list[str]]] = {
         "lr": ["fit_max_windows=20000"],
         "rf": ["fit_max_windows=4000", "model.n_estimators=30", "model.max_depth=12", "model.max_features=0.3"],
         "fc": ["epochs=30"],
-        "lstm": ["epochs=15", "model.hidden_size=16"],
-        "lstm_stiffness": ["epochs=15", "model.hidden_size=16", "model.stiffness_hidden_size=16"],
-        "sata_lstm": ["epochs=15", "model.hidden_size=16", "model.stiffness_hidden_size=16"],
+        "lstm": ["epochs=30", "model.hidden_size=16"],
+        "lstm_stiffness": ["epochs=30", "model.hidden_size=16", "model.stiffness_hidden_size=16"],
+        "sata_lstm": ["epochs=30", "model.hidden_size=16", "model.stiffness_hidden_size=16"],
         "t_study": ["epochs=8", "stride=8"],
     },
     "bt": {
