@@ -36,6 +36,7 @@ References:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 from pathlib import Path
@@ -187,33 +188,37 @@ def grasp_commands(variant: str, n: int, seed: int, rate_hz: float, duration_s: 
 
 
 def hold_trials(variant: str, plant_params, n: int, seed: int, duration_s: float,
-                targets: tuple[float, float] = (2.0, 7.0)) -> tuple[np.ndarray, np.ndarray]:
-    """Closed-loop trials for training: the hand-tuned PID on the plant's true force (`closed_loop`
-    with ``feedback="true"``) holds a random target for ``duration_s - 1`` s, then releases.
+                targets: tuple[float, float] = (2.0, 7.0), preload: tuple[float, float] = (0.0, 0.0),
+                gains=None) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-loop trials for training: the PID on the plant's true force (`closed_loop` with
+    ``feedback="true"``) holds a random target for ``duration_s - 1`` s, then releases.
 
     The estimator is not in these loops (a zero stand-in); the channels are the loop's own
-    (`channels`). Gains are the variant's `HAND_GAINS` scaled by a random factor in [0.6, 1.4] per
-    trial, so that the approach to the target varies.
+    (`channels`). Gains are ``gains`` (default the variant's `HAND_GAINS`) scaled by a random factor
+    in [0.6, 1.4] per trial, so that the approach to the target varies. With a ``preload`` the
+    trials start like the case (`case_pid`, `step_target`).
 
     Returns:
       ``(x [n, S, F] channels, force [n, S] the sensor reading)``.
     """
-    from jaxglove.plant import glove
+    from jaxglove.plant.glove import DEFAULT_RATE_HZ
 
-    rate = glove.make_model(variant).rate_hz
+    rate = DEFAULT_RATE_HZ[variant]
     nf = len(INPUTS[variant])
     ident = _Identity(np.zeros(nf, np.float32), np.ones(nf, np.float32), np.zeros(1, np.float32),
                       np.ones(1, np.float32))
-    spec = LoopSpec(variant, _zero_estimate, ident, 1, feedback="true", pid=PID_CONFIGS[variant])
+    th = jnp.asarray((0.0, 0.0) if variant == "sata" else BT_THETA, jnp.float32)
+    spec = LoopSpec(variant, _zero_estimate, ident, 1, feedback="true",
+                    pid=case_pid(variant, plant_params, th, preload))
     fn = _loop_fn(spec)
     rng = np.random.default_rng(seed)
-    th = jnp.asarray((0.0, 0.0) if variant == "sata" else BT_THETA, jnp.float32)
+    gains = HAND_GAINS[variant] if gains is None else gains
     xs, fs = [], []
     for i in range(n):
-        tgt = step_target(float(rng.uniform(*targets)), duration_s, rate, hold_s=duration_s - 1.0)
+        tgt = step_target(float(rng.uniform(*targets)), duration_s, rate, hold_s=duration_s - 1.0, preload=preload)
         scale = rng.uniform(0.6, 1.4)
-        gains = tuple(scale * g for g in HAND_GAINS[variant])
-        out = fn(plant_params, (), _as_gains(gains), tgt, th, jax.random.key(seed * 7919 + i), "true")
+        out = fn(plant_params, (), _as_gains(tuple(scale * g for g in gains)), tgt, th,
+                 jax.random.key(seed * 7919 + i), "true")
         xs.append(np.asarray(out["channels"]))
         fs.append(np.asarray(out["force"]))
     return np.stack(xs), np.stack(fs)
@@ -232,7 +237,8 @@ def _zero_estimate(params, x):
 
 def training_dataset(variant: str = "sata", objects_: Sequence[str] | None = None, train_per_object: int = 6,
                      test_per_object: int = 1, duration_s: float = 6.0, seed: int = 0, progress: bool = False,
-                     holds_per_object: int = 0, hold_targets: tuple[float, float] = (2.0, 7.0)):
+                     holds_per_object: int = 0, hold_targets: tuple[float, float] = (2.0, 7.0),
+                     hold_preload: tuple[float, float] = (0.0, 0.0), hold_gains=None):
     """A dataset of random grasps on the glove plant whose inputs are `channels` (for control runs).
 
     Its channels are computed by the same function as the closed loop's, so an estimator trained on it
@@ -253,6 +259,8 @@ def training_dataset(variant: str = "sata", objects_: Sequence[str] | None = Non
         fixed command; the loop holds a force with a slowly creeping command, the regime the
         estimator then works in.
       hold_targets: range of the hold trials' targets (N).
+      hold_preload, hold_gains: the hold trials' pre-load and gains (`hold_trials`): those of the
+        case the estimator will run in.
 
     Returns:
       A `jaxglove.data.Dataset` of protocol ``variant``.
@@ -290,7 +298,8 @@ def training_dataset(variant: str = "sata", objects_: Sequence[str] | None = Non
             trials.append(Trial(obj, "train" if i < train_per_object else "test",
                                 {"stiffness": k, "command_max": float(cmd[i, :, 0].max())}))
         if holds_per_object:
-            hx, hf = hold_trials(variant, params, holds_per_object, seed * 1000 + j, duration_s, hold_targets)
+            hx, hf = hold_trials(variant, params, holds_per_object, seed * 1000 + j, duration_s, hold_targets,
+                                 hold_preload, hold_gains)
             for i in range(holds_per_object):
                 target = [hf[i]] if variant == "bt" else [hf[i], np.full_like(hf[i], k)]
                 xs.append(hx[i])
@@ -353,7 +362,7 @@ class PIDConfig:
 
 
 #: Hand-tuned gains per glove variant (tuned on true-force feedback, object O2 / S3).
-HAND_GAINS = {"sata": (0.004, 0.04, 0.0), "bt": (0.002, 0.008, 0.0)}
+HAND_GAINS = {"sata": (0.004, 0.04, 0.0), "bt": (0.002, 0.03, 0.0)}
 #: Command limits per variant (m): SATA up to 12 cm of flexion wire at up to 0.3 m/s; BT linear
 #: actuators up to 8 cm at their own speed limit (0.02 m/s: a faster command only runs ahead of the
 #: non-backdrivable actuator and overshoots).
@@ -539,14 +548,20 @@ def make_closed_loop(spec: LoopSpec) -> Callable:
 
 
 def step_target(value: float, duration_s: float, rate_hz: float, hold_s: float | None = None,
-                total_s: float | None = None) -> np.ndarray:
-    """A target step of ``value`` N from t = 0 for ``hold_s`` (default ``duration_s``) seconds,
-    then 0 (release) until ``total_s`` (default ``duration_s``). Returns ``[S]``."""
+                total_s: float | None = None, preload: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """A target step of ``value`` N for ``hold_s`` (default ``duration_s``) seconds, then 0 (release)
+    until ``total_s`` (default ``duration_s``) after the step's start. ``preload = (F_0, t_0)``
+    prepends ``t_0`` seconds at ``F_0`` N (``0 <= F_0 < value``): the approach, in which the glove
+    closes onto the object and holds a small pre-load before the step. Returns
+    ``[round((t_0 + total_s) rate_hz)]``."""
     hold_s = duration_s if hold_s is None else hold_s
     total_s = duration_s if total_s is None else total_s
-    s = int(round(total_s * rate_hz))
-    t = np.arange(s) / rate_hz
-    return np.where(t < hold_s, value, 0.0).astype(np.float32)
+    f0, t0 = preload
+    if not 0.0 <= f0 < value:
+        raise JaxgloveError(f"the pre-load ({f0:g} N) must be at least 0 and below the target ({value:g} N)")
+    n0 = int(round(t0 * rate_hz))
+    t = np.arange(int(round(total_s * rate_hz))) / rate_hz
+    return np.concatenate([np.full(n0, f0), np.where(t < hold_s, value, 0.0)]).astype(np.float32)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -556,12 +571,14 @@ def step_target(value: float, duration_s: float, rate_hz: float, hold_s: float |
 def control_metrics(out: dict, reach: float = 0.9, signal: str = "force_true") -> dict:
     """The SATA paper's IV.G numbers of one run: time to 90 % of the target, RMSE and MAPE after.
 
-    Over the samples where the target is constant and positive (the step): ``t90`` is the first time
-    the applied force ``signal`` (default the plant's true fingertip force; the papers used their
-    FSR / dynamometer) reaches ``reach * target`` (seconds from the step's start; None if never);
-    ``rmse`` (N) and ``mape`` (%) of ``signal - target`` from that sample to the end of the step.
-    Also ``overshoot`` (N, max above target), and the estimator's RMSE against the true force over the
-    same samples (``estimate_rmse``).
+    Over the step, the samples where the target is at its (positive) maximum, after any pre-load
+    (`step_target`): ``t90`` is the first time the applied force ``signal`` (default the plant's true
+    fingertip force; the papers used their FSR / dynamometer) reaches ``reach * target`` (seconds from
+    the step's start; None if never); ``rmse`` (N) and ``mape`` (%) of ``signal - target`` from that
+    sample to the end of the step. Also ``step_mae`` (N, over the whole step, rise included: the BT
+    paper's 0.72 N), ``start_force`` (N, the force when the step starts; None without a pre-load),
+    ``overshoot`` (N, max above target), and the estimator's RMSE against the true force over the
+    step (``estimate_rmse``).
 
     Returns:
       A JSON-ready dict.
@@ -569,15 +586,17 @@ def control_metrics(out: dict, reach: float = 0.9, signal: str = "force_true") -
     tgt = np.asarray(out["target"], np.float64)
     f = np.asarray(out[signal], np.float64)
     t = np.asarray(out["time"], np.float64)
-    on = np.flatnonzero(tgt > 0)
-    if on.size == 0:
+    if tgt.size == 0 or tgt.max() <= 0:
         raise JaxgloveError("the target has no positive step")
+    on = np.flatnonzero(tgt == tgt.max())
     start, stop = on[0], on[-1] + 1
     value = float(tgt[start])
     dt = float(t[1] - t[0]) if t.size > 1 else 0.0
     seg = slice(start, stop)
     hit = np.flatnonzero(f[seg] >= reach * value)
-    res: dict[str, Any] = {"target": value, "reach": reach, "signal": signal}
+    res: dict[str, Any] = {"target": value, "reach": reach, "signal": signal,
+                           "step_mae": float(np.mean(np.abs(f[seg] - value))),
+                           "start_force": float(f[start - 1]) if start > 0 else None}
     if hit.size == 0:
         res.update(t90_s=None, rmse=None, mape=None)
     else:
@@ -599,15 +618,17 @@ def control_metrics(out: dict, reach: float = 0.9, signal: str = "force_true") -
 
 def control_loss(out: dict, settle_s: float = 0.3, overshoot_weight: float = 10.0, rate_weight: float = 1e-3,
                  width: float = 0.05) -> jax.Array:
-    """Smooth tuning loss of a rollout: mean squared relative error of the true force after
-    ``settle_s`` of each step, plus ``overshoot_weight`` times the mean squared softplus of the
-    relative force above the target (width ``width``), plus ``rate_weight`` times the mean squared
-    command change (mm per sample). Dimensionless."""
+    """Smooth tuning loss of a rollout: mean squared relative error of the true force after the
+    first ``settle_s`` of the step (the samples at the target's maximum, `control_metrics`), plus
+    ``overshoot_weight`` times the mean squared softplus of the relative force above the target
+    (width ``width``), plus ``rate_weight`` times the mean squared command change (mm per sample).
+    Errors are relative to the step's value. Dimensionless."""
     tgt, f, t = out["target"], out["force_true"], out["time"]
-    on = (tgt > 0).astype(jnp.float32)
-    ref = jnp.maximum(tgt, 1e-3)
-    w = on * (t >= settle_s)
-    rel = (f - tgt) / ref
+    value = jnp.max(tgt)
+    on = (tgt == value).astype(jnp.float32)
+    t_step = t[jnp.argmax(on)] - (t[1] - t[0])
+    w = on * (t - t_step >= settle_s)
+    rel = (f - tgt) / jnp.maximum(value, 1e-3)
     ise = jnp.sum(w * rel**2) / jnp.maximum(jnp.sum(w), 1.0)
     over = width * jax.nn.softplus((rel - 0.02) / width)
     ovr = jnp.sum(on * over**2) / jnp.maximum(jnp.sum(on), 1.0)
@@ -675,14 +696,100 @@ def tune_gains(spec: LoopSpec, plant_params, est_params, gains0: PIDGains, targe
 # ----------------------------------------------------------------------------------------------------
 # Force-control experiments (host drivers)
 
-#: The papers' cases: (variant, object, target N, hold s, total s).
+class Case(NamedTuple):
+    """A force-control experiment: object, target step (N for ``hold_s`` s, run ``total_s`` s from
+    the step's start) and pre-load ``(F_0 N, t_0 s)`` before it (`step_target`)."""
+
+    variant: str
+    object: str
+    target: float
+    hold_s: float
+    total_s: float
+    preload: tuple[float, float] = (0.0, 0.0)
+
+
+#: The papers' cases. SATA IV.G: hold O2 at 4 N and O5 at 6 N for 8 s, from the open hand. BT IV.G:
+#: a 5 s step (8 N: the 0.31 N = 3.69 % after reaching give 8.4 N), then release; the step starts
+#: with the glove closed on the dynamometer (a 0.5 N pre-load reached in a 2 s approach, see
+#: docs/control.md: the paper reaches the force in 1.2 s and releases in 1.4 s, while its grasps from
+#: the fully extended glove take 2-3 s).
 CASES = {
-    "sata_o2": ("sata", "O2", 4.0, 8.0, 8.0),
-    "sata_o5": ("sata", "O5", 6.0, 8.0, 8.0),
-    "bt_s3": ("bt", "S3", 8.0, 5.0, 7.0),
+    "sata_o2": Case("sata", "O2", 4.0, 8.0, 8.0),
+    "sata_o5": Case("sata", "O5", 6.0, 8.0, 8.0),
+    "bt_s3": Case("bt", "S3", 8.0, 5.0, 7.0, (0.5, 2.0)),
 }
+#: The case each variant's ``jaxglove control`` runs by default.
+DEFAULT_CASE = {"sata": "sata_o2", "bt": "bt_s3"}
 #: Sheath bending held during BT control runs (rad): a quarter turn on each sheath.
 BT_THETA = (math.pi / 2, math.pi / 2)
+
+
+def contact_command(variant: str, plant_params, theta, threshold: float = 0.05, speed: float = 0.002) -> float:
+    """The flexion command (m) at which the fingertip first presses the object with ``threshold`` N:
+    the glove's free closing stroke on this object, from the plant itself (its kinematics), like the
+    hardware's wire-length adjusters and calibrated end-points.
+
+    An open-loop ramp of the flexion drive at ``speed`` m/s (slow: the drive's lag is
+    ``speed / K``, 0.1 mm for the BT servo) up to the variant's command limit, the extension drive
+    following at `EXT_RATIO`; the first command whose true fingertip force reaches ``threshold``.
+
+    Args:
+      variant: ``"sata"`` or ``"bt"``.
+      plant_params: `jaxglove.plant.glove.GloveParams` with the object (`object_params`).
+      theta: ``[2]`` sheath bending (rad).
+      threshold: contact force (N).
+      speed: ramp speed (m/s).
+
+    Raises:
+      JaxgloveError: the ramp never reaches ``threshold``.
+    """
+    from jaxglove.plant.glove import DEFAULT_RATE_HZ
+
+    u_max = PID_CONFIGS[variant].u_max
+    u = np.linspace(0.0, u_max, int(round(u_max / speed * DEFAULT_RATE_HZ[variant])), dtype=np.float32)
+    cmd = jnp.asarray(np.stack([u, -EXT_RATIO[variant] * u], -1))
+    th = jnp.broadcast_to(jnp.asarray(theta, jnp.float32), cmd.shape)
+    traj = _simulate_jit()(variant, plant_params, cmd, th, jax.random.key(0))
+    hit = np.flatnonzero(np.asarray(traj["force_true"]) >= threshold)
+    if hit.size == 0:
+        raise JaxgloveError(f"the {variant} glove never presses the object with {threshold:g} N "
+                            f"(command up to {u_max:g} m)")
+    return float(u[hit[0]])
+
+
+@functools.cache
+def _simulate_jit() -> Callable:
+    from jaxglove.plant import glove
+
+    return jax.jit(glove.simulate, static_argnums=0)
+
+
+def case_setup(variant: str, obj: str, target: float, hold_s: float, total_s: float | None = None,
+               preload: tuple[float, float] = (0.0, 0.0), theta=None, plant_params=None):
+    """Plant, target, sheath bending and PID settings of one force-control case.
+
+    With a pre-load (``preload[1] > 0``) the PID's command offset ``u_0`` is the object's
+    `contact_command` (`case_pid`; feed-forward of the glove's free closing stroke): the approach
+    runs at the drive's rate limit to the object and the PID only adds the force-producing stroke.
+
+    Returns:
+      ``(plant_params, target [S] N, theta [2] rad, PIDConfig)``.
+    """
+    from jaxglove.plant.glove import DEFAULT_RATE_HZ
+
+    pp = object_params(variant, obj) if plant_params is None else plant_params
+    tgt = step_target(target, hold_s, DEFAULT_RATE_HZ[variant], hold_s, total_s, preload)
+    th = jnp.asarray((BT_THETA if variant == "bt" else (0.0, 0.0)) if theta is None else theta, jnp.float32)
+    return pp, tgt, th, case_pid(variant, pp, th, preload)
+
+
+def case_pid(variant: str, plant_params, theta, preload: tuple[float, float] = (0.0, 0.0)) -> PIDConfig:
+    """The variant's `PID_CONFIGS`, with the `contact_command` as command offset ``u_0`` when the
+    case has a pre-load (``preload[1] > 0``)."""
+    pid = PID_CONFIGS[variant]
+    if preload[1] > 0:
+        pid = dataclasses.replace(pid, u0=contact_command(variant, plant_params, theta))
+    return pid
 
 
 def _as_gains(g) -> PIDGains:
@@ -728,36 +835,35 @@ def load_force_run(run_dir) -> ForceRun:
 
 def force_control(run: ForceRun, obj: str, target: float, hold_s: float, total_s: float | None = None,
                   gains=None, seed: int = 0, feedbacks: Sequence[str] = ("estimate", "true"),
-                  theta=None) -> dict:
+                  theta=None, preload: tuple[float, float] = (0.0, 0.0)) -> dict:
     """Runs one force-control case with each feedback; returns metrics and the traces.
 
     Args:
       run: `load_force_run`.
       obj: object (`object_params`).
-      target: target force (N), a step from t = 0.
+      target: target force (N), a step from t = 0, or from the end of the pre-load.
       hold_s: step length (s); the target is 0 (release) after it.
-      total_s: run length (s, default ``hold_s``).
+      total_s: run length from the step's start (s, default ``hold_s``).
       gains: ``(kp, ki, kd)`` (default `HAND_GAINS` of the variant).
       seed: sensor noise.
       feedbacks: loops to run (``estimate``, ``true``, ``sensor``).
       theta: ``[2]`` sheath bending (rad); default 0 (SATA) or `BT_THETA`.
+      preload: ``(F_0 N, t_0 s)`` approach before the step (`case_setup`; default none).
 
     Returns:
       ``{"metrics": {feedback: control_metrics}, "traces": {feedback: {name: [S] numpy}}, ...}``.
     """
-    from jaxglove.plant import glove
+    from jaxglove.plant.glove import DEFAULT_RATE_HZ
 
     variant = run.variant
     gains = HAND_GAINS[variant] if gains is None else tuple(gains)
-    rate = glove.make_model(variant).rate_hz
-    tgt = step_target(target, hold_s, rate, hold_s, total_s)
-    th = jnp.asarray((0.0, 0.0) if variant == "sata" and theta is None else (BT_THETA if theta is None else theta),
-                     jnp.float32)
-    pp = object_params(variant, obj)
+    pp, tgt, th, pid = case_setup(variant, obj, target, hold_s, total_s, preload, theta)
+    rate = DEFAULT_RATE_HZ[variant]
     res = {"variant": variant, "object": obj, "target": target, "hold_s": hold_s,
-           "total_s": float(tgt.shape[0] / rate), "rate_hz": rate, "gains": gains_dict(gains),
-           "theta": [float(v) for v in th], "metrics": {}, "traces": {}}
-    spec = LoopSpec(variant, run.model.predict, run.normalizer, run.window, pid=PID_CONFIGS[variant])
+           "total_s": float(tgt.shape[0] / rate) - preload[1], "rate_hz": rate,
+           "preload": {"force": preload[0], "time_s": preload[1]}, "command_offset_m": pid.u0,
+           "gains": gains_dict(gains), "theta": [float(v) for v in th], "metrics": {}, "traces": {}}
+    spec = LoopSpec(variant, run.model.predict, run.normalizer, run.window, pid=pid)
     fn = _loop_fn(spec)
     for fb in feedbacks:
         out = jax.tree.map(np.asarray, fn(pp, run.params, _as_gains(gains), tgt, th, jax.random.key(seed), fb))

@@ -202,8 +202,10 @@ def test_cli_user_errors(run_dir, tmp_path, capsys):
     assert main(["control", "--run", str(run_dir), "--gains", "1,2", "--json"]) == 2
     assert main(["control", "--run", str(run_dir), "--positions", str(tmp_path / "p.csv")]) == 2
     assert main(["control", "--run", str(run_dir), "--object", "O9"]) == 2
+    assert main(["control", "--run", str(run_dir), "--preload", "0.5"]) == 2
+    assert main(["control", "--run", str(run_dir), "--preload", "5,1"]) == 2  # pre-load above the 4 N target
     err = capsys.readouterr().err
-    assert err.count("jaxglove: error:") == 4 and "O9" in err
+    assert err.count("jaxglove: error:") == 6 and "O9" in err and "--preload" in err and "pre-load" in err
 
 
 def test_hold_trials_hold_the_force_with_the_loop_channels(o2):
@@ -215,3 +217,47 @@ def test_hold_trials_hold_the_force_with_the_loop_channels(o2):
     assert x[0, 0, 5] == 0.0
     assert 2.4 < f[0, 95:100].mean() and f[0, :100].max() < 3.5  # near 3 N before the release at 1 s
     assert abs(f[0, -10:].mean()) < 0.3  # released
+
+
+def test_step_target_with_preload():
+    t = control.step_target(8.0, 1.0, 10.0, total_s=1.5, preload=(0.5, 0.3))
+    np.testing.assert_array_equal(t, [0.5] * 3 + [8.0] * 10 + [0.0] * 5)
+    np.testing.assert_array_equal(control.step_target(8.0, 1.0, 10.0), [8.0] * 10)
+    with pytest.raises(JaxgloveError, match="pre-load"):
+        control.step_target(1.0, 1.0, 10.0, preload=(1.0, 0.3))
+
+
+def test_metrics_and_loss_are_timed_from_the_step_after_a_preload():
+    # The same step trace, once from t = 0 and once after 0.5 s at a 0.5 N pre-load: the metrics and
+    # the tuning loss (without its command-rate term) must not see the pre-load.
+    dt = 0.01
+    f = np.minimum((np.arange(100) + 1) * dt / 0.5, 1.0) * 2.1
+    pre = np.full(50, 0.4)
+    runs = []
+    for head_f, head_t in [(np.zeros(0), np.zeros(0)), (pre, np.full(50, 0.5))]:
+        n = head_f.size + 100
+        out = {"time": (np.arange(n) + 1) * dt, "target": np.concatenate([head_t, np.full(100, 2.0)]),
+               "force_true": np.concatenate([head_f, f]), "estimate": np.concatenate([head_f, f]),
+               "command": np.zeros(n)}
+        runs.append(out)
+    m0, m1 = (control.control_metrics(o) for o in runs)
+    for k in ("t90_s", "rmse", "mape", "overshoot", "step_mae", "final_force"):
+        assert m1[k] == pytest.approx(m0[k], abs=1e-9), k
+    assert m0["start_force"] is None and m1["start_force"] == pytest.approx(0.4)
+    assert m0["step_mae"] == pytest.approx(np.mean(np.abs(f - 2.0)))
+    loss = jax.jit(lambda o: control.control_loss(o, rate_weight=0.0))
+    l0, l1 = (float(loss({k: jnp.asarray(v, jnp.float32) for k, v in o.items()})) for o in runs)
+    assert l1 == pytest.approx(l0, rel=1e-5) and l0 > 0
+
+
+def test_contact_command_is_the_closing_stroke():
+    # Held just below the contact command the fingertip does not press the object; just above it does.
+    s3, th = control.object_params("bt", "S3"), jnp.asarray(control.BT_THETA, jnp.float32)
+    u_c = control.contact_command("bt", s3, th, speed=0.01)
+    assert 0.0 < u_c < control.PID_CONFIGS["bt"].u_max
+    held = []
+    for u in (u_c - 0.002, u_c + 0.002):  # as long as the ramp (640 samples): the same compiled plant
+        cmd = jnp.asarray(np.tile([u, -control.EXT_RATIO["bt"] * u], (640, 1)), jnp.float32)
+        out = control._simulate_jit()("bt", s3, cmd, jnp.broadcast_to(th, cmd.shape), jax.random.key(0))
+        held.append(float(out["force_true"][-10:].mean()))
+    assert held[0] < 0.05 < held[1], held

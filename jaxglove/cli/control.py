@@ -24,8 +24,12 @@ def add_parser(subparsers) -> None:
     p.add_argument("--duration", type=float, default=None,
                    help="length of the target step, s (default 8 for sata, 5 for bt)")
     p.add_argument("--total", type=float, default=None,
-                   help="run length, s; the target is 0 (release) after the step (default: step + 0 s for "
-                   "sata, + 2 s for bt)")
+                   help="run length from the step's start, s; the target is 0 (release) after the step "
+                   "(default: step + 0 s for sata, + 2 s for bt)")
+    p.add_argument("--preload", default=None, metavar="F0,T0",
+                   help="approach before the step: hold F0 N for T0 s (the glove closes onto the object "
+                   "at the drive's speed, the contact stroke fed forward), then step; t90 and MAPE are "
+                   "timed from the step (default: none for sata, 0.5,2 for bt; '0,0' for none)")
     p.add_argument("--gains", default=None, metavar="KP,KI,KD",
                    help="PID gains in m/N, m/(N s), m s/N (default: the hand-tuned ones)")
     p.add_argument("--tune", action="store_true",
@@ -49,16 +53,18 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _gains(text):
+def _numbers(text, flag, form):
+    """``text`` as len(form.split(",")) comma-separated non-negative numbers."""
     from jaxglove.errors import JaxgloveError
 
+    n = len(form.split(","))
     try:
-        g = tuple(float(v) for v in text.split(","))
+        v = tuple(float(x) for x in text.split(","))
     except ValueError:
-        g = ()
-    if len(g) != 3 or any(v < 0 for v in g):
-        raise JaxgloveError(f"--gains: expected three non-negative numbers KP,KI,KD, got '{text}'")
-    return g
+        v = ()
+    if len(v) != n or any(not x >= 0 for x in v):
+        raise JaxgloveError(f"{flag}: expected {n} non-negative numbers {form}, got '{text}'")
+    return v
 
 
 def _protocol(run_dir):
@@ -79,25 +85,24 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _force(args, variant) -> int:
-    import numpy as np
-
     from jaxglove import control
-
-    run = control.load_force_run(args.run)
-    obj = args.object or ("O2" if variant == "sata" else "S3")
-    target = args.target if args.target is not None else (4.0 if variant == "sata" else 8.0)
-    hold = args.duration if args.duration is not None else (8.0 if variant == "sata" else 5.0)
-    total = args.total if args.total is not None else (hold if variant == "sata" else hold + 2.0)
     from jaxglove.errors import JaxgloveError
 
+    run = control.load_force_run(args.run)
+    case = control.CASES[control.DEFAULT_CASE[variant]]
+    obj = args.object or case.object
+    target = case.target if args.target is None else args.target
+    hold = case.hold_s if args.duration is None else args.duration
+    total = args.total if args.total is not None else (hold + case.total_s - case.hold_s)
+    preload = case.preload if args.preload is None else _numbers(args.preload, "--preload", "F0,T0")
     if not (target > 0 and hold > 0 and total >= hold):
         raise JaxgloveError("--target and --duration must be > 0 and --total >= --duration")
-    hand = _gains(args.gains) if args.gains else control.HAND_GAINS[variant]
-    res = control.force_control(run, obj, target, hold, total, gains=hand, seed=args.seed)
+    hand = _numbers(args.gains, "--gains", "KP,KI,KD") if args.gains else control.HAND_GAINS[variant]
+    res = control.force_control(run, obj, target, hold, total, gains=hand, seed=args.seed, preload=preload)
     out = {k: v for k, v in res.items() if k != "traces"}
     if args.tune:
-        tuned, hist = _tune(args, run, obj, target, hold, hand)
-        res_t = control.force_control(run, obj, target, hold, total, gains=tuned, seed=args.seed)
+        tuned, hist = _tune(args, run, obj, target, hold, hand, preload)
+        res_t = control.force_control(run, obj, target, hold, total, gains=tuned, seed=args.seed, preload=preload)
         out["tuned"] = {"gains": res_t["gains"], "metrics": res_t["metrics"], "loss_history": hist}
     if args.plot:
         control.plot_control(res_t if args.tune else res, args.plot)
@@ -109,21 +114,16 @@ def _force(args, variant) -> int:
     return 0
 
 
-def _tune(args, run, obj, target, hold, hand):
+def _tune(args, run, obj, target, hold, hand, preload):
     import jax
     import jax.numpy as jnp
 
     from jaxglove import control
-    from jaxglove.plant import glove
 
-    rate = glove.make_model(run.variant).rate_hz
     horizon = min(hold, args.tune_horizon)
-    tgt = control.step_target(target, horizon, rate)
-    th = jnp.asarray((0.0, 0.0) if run.variant == "sata" else control.BT_THETA, jnp.float32)
-    spec = control.LoopSpec(run.variant, run.model.predict, run.normalizer, run.window, feedback="estimate",
-                            pid=control.PID_CONFIGS[run.variant])
-    gains, hist = control.tune_gains(spec, control.object_params(run.variant, obj), run.params,
-                                     control.PIDGains(*map(jnp.float32, hand)), tgt, th,
+    pp, tgt, th, pid = control.case_setup(run.variant, obj, target, horizon, horizon, preload)
+    spec = control.LoopSpec(run.variant, run.model.predict, run.normalizer, run.window, feedback="estimate", pid=pid)
+    gains, hist = control.tune_gains(spec, pp, run.params, control.PIDGains(*map(jnp.float32, hand)), tgt, th,
                                      jax.random.key(args.seed + 1), steps=args.tune_steps, mode=args.tune_mode,
                                      learning_rate=args.tune_lr)
     return tuple(float(v) for v in gains), hist
@@ -134,8 +134,11 @@ def _f(v, nd=3):
 
 
 def _print(out):
-    print(f"{out['variant']} force control, object {out['object']}, {out['target']:g} N for {out['hold_s']:g} s "
-          f"({out['rate_hz']:g} Hz)")
+    pre = out["preload"]
+    approach = (f" after a {pre['time_s']:g} s approach to {pre['force']:g} N (contact stroke "
+                f"{1e3 * out['command_offset_m']:.1f} mm fed forward)") if pre["time_s"] > 0 else ""
+    print(f"{out['variant']} force control, object {out['object']}, {out['target']:g} N for {out['hold_s']:g} s"
+          f"{approach} ({out['rate_hz']:g} Hz)")
     rows = [("hand", out["gains"], out["metrics"])]
     if "tuned" in out:
         rows.append(("tuned", out["tuned"]["gains"], out["tuned"]["metrics"]))
