@@ -189,14 +189,17 @@ def grasp_commands(variant: str, n: int, seed: int, rate_hz: float, duration_s: 
 
 def hold_trials(variant: str, plant_params, n: int, seed: int, duration_s: float,
                 targets: tuple[float, float] = (2.0, 7.0), preload: tuple[float, float] = (0.0, 0.0),
-                gains=None) -> tuple[np.ndarray, np.ndarray]:
-    """Closed-loop trials for training: the PID on the plant's true force (`closed_loop` with
-    ``feedback="true"``) holds a random target for ``duration_s - 1`` s, then releases.
+                gains=None, run: "ForceRun | None" = None) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-loop trials for training: the PID holds a random target for ``duration_s - 1`` s, then
+    releases; the feedback is the plant's true force (``run=None``) or ``run``'s estimate.
 
-    The estimator is not in these loops (a zero stand-in); the channels are the loop's own
-    (`channels`). Gains are ``gains`` (default the variant's `HAND_GAINS`) scaled by a random factor
-    in [0.6, 1.4] per trial, so that the approach to the target varies. With a ``preload`` the
-    trials start like the case (`case_pid`, `step_target`).
+    Without ``run`` the estimator is not in these loops (a zero stand-in). With ``run`` (a trained
+    estimator, `load_force_run`) the loop is the deployed one, so the trials cover the states that
+    the estimator's own errors drive the loop into (data aggregation, Ross et al., AISTATS 2011); the
+    labels are still the force sensor's. The channels are the loop's own (`channels`). Gains are
+    ``gains`` (default the variant's `HAND_GAINS`) scaled by a random factor in [0.6, 1.4] per trial,
+    so that the approach to the target varies. With a ``preload`` the trials start like the case
+    (`case_pid`, `step_target`).
 
     Returns:
       ``(x [n, S, F] channels, force [n, S] the sensor reading)``.
@@ -204,12 +207,16 @@ def hold_trials(variant: str, plant_params, n: int, seed: int, duration_s: float
     from jaxglove.plant.glove import DEFAULT_RATE_HZ
 
     rate = DEFAULT_RATE_HZ[variant]
-    nf = len(INPUTS[variant])
-    ident = _Identity(np.zeros(nf, np.float32), np.ones(nf, np.float32), np.zeros(1, np.float32),
-                      np.ones(1, np.float32))
     th = jnp.asarray((0.0, 0.0) if variant == "sata" else BT_THETA, jnp.float32)
-    spec = LoopSpec(variant, _zero_estimate, ident, 1, feedback="true",
-                    pid=case_pid(variant, plant_params, th, preload))
+    pid = case_pid(variant, plant_params, th, preload)
+    if run is None:
+        nf = len(INPUTS[variant])
+        ident = _Identity(np.zeros(nf, np.float32), np.ones(nf, np.float32), np.zeros(1, np.float32),
+                          np.ones(1, np.float32))
+        spec, est_params, feedback = LoopSpec(variant, _zero_estimate, ident, 1, pid=pid), (), "true"
+    else:
+        spec = LoopSpec(variant, run.model.predict, run.normalizer, run.window, pid=pid)
+        est_params, feedback = run.params, "estimate"
     fn = _loop_fn(spec)
     rng = np.random.default_rng(seed)
     gains = HAND_GAINS[variant] if gains is None else gains
@@ -217,8 +224,8 @@ def hold_trials(variant: str, plant_params, n: int, seed: int, duration_s: float
     for i in range(n):
         tgt = step_target(float(rng.uniform(*targets)), duration_s, rate, hold_s=duration_s - 1.0, preload=preload)
         scale = rng.uniform(0.6, 1.4)
-        out = fn(plant_params, (), _as_gains(tuple(scale * g for g in gains)), tgt, th,
-                 jax.random.key(seed * 7919 + i), "true")
+        out = fn(plant_params, est_params, _as_gains(tuple(scale * g for g in gains)), tgt, th,
+                 jax.random.key(seed * 7919 + i), feedback)
         xs.append(np.asarray(out["channels"]))
         fs.append(np.asarray(out["force"]))
     return np.stack(xs), np.stack(fs)
@@ -238,7 +245,8 @@ def _zero_estimate(params, x):
 def training_dataset(variant: str = "sata", objects_: Sequence[str] | None = None, train_per_object: int = 6,
                      test_per_object: int = 1, duration_s: float = 6.0, seed: int = 0, progress: bool = False,
                      holds_per_object: int = 0, hold_targets: tuple[float, float] = (2.0, 7.0),
-                     hold_preload: tuple[float, float] = (0.0, 0.0), hold_gains=None):
+                     hold_preload: tuple[float, float] = (0.0, 0.0), hold_gains=None,
+                     hold_runs: Sequence["ForceRun"] = ()):
     """A dataset of random grasps on the glove plant whose inputs are `channels` (for control runs).
 
     Its channels are computed by the same function as the closed loop's, so an estimator trained on it
@@ -261,6 +269,9 @@ def training_dataset(variant: str = "sata", objects_: Sequence[str] | None = Non
       hold_targets: range of the hold trials' targets (N).
       hold_preload, hold_gains: the hold trials' pre-load and gains (`hold_trials`): those of the
         case the estimator will run in.
+      hold_runs: trained estimators (`load_force_run`); for each, another ``holds_per_object``
+        trials per object with its estimate as the feedback (`hold_trials` with ``run``), so that
+        the next estimator also learns the states a deployed estimator drives the loop into.
 
     Returns:
       A `jaxglove.data.Dataset` of protocol ``variant``.
@@ -297,16 +308,17 @@ def training_dataset(variant: str = "sata", objects_: Sequence[str] | None = Non
             ys.append(np.stack(target, -1))
             trials.append(Trial(obj, "train" if i < train_per_object else "test",
                                 {"stiffness": k, "command_max": float(cmd[i, :, 0].max())}))
-        if holds_per_object:
-            hx, hf = hold_trials(variant, params, holds_per_object, seed * 1000 + j, duration_s, hold_targets,
-                                 hold_preload, hold_gains)
+        for r, run in enumerate([None, *hold_runs] if holds_per_object else []):
+            hx, hf = hold_trials(variant, params, holds_per_object, seed * 1000 + j + 101 * r, duration_s,
+                                 hold_targets, hold_preload, hold_gains, run)
             for i in range(holds_per_object):
                 target = [hf[i]] if variant == "bt" else [hf[i], np.full_like(hf[i], k)]
                 xs.append(hx[i])
                 ys.append(np.stack(target, -1))
-                trials.append(Trial(obj, "train", {"stiffness": k, "closed_loop": True}))
+                trials.append(Trial(obj, "train", {"stiffness": k, "closed_loop": True, "estimator_loop": r}))
         if progress:
-            print(f"[training_dataset] {variant} {obj}: {n} + {holds_per_object} trials", flush=True)
+            print(f"[training_dataset] {variant} {obj}: {n} + {holds_per_object} x {1 + len(hold_runs)} trials",
+                  flush=True)
     lengths = [a.shape[0] for a in xs]
     offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     targets = ("force",) if variant == "bt" else ("force", "stiffness")
@@ -518,9 +530,10 @@ def closed_loop(spec: LoopSpec, plant_params, est_params, gains: PIDGains, targe
         est = y[0]
         fb_idx = FEEDBACKS.index(spec.feedback) if feedback is None else feedback
         fb = jnp.stack([est, sig["force_true"], sig["force"]])[fb_idx]
-        pid, u = pid_step(gains, spec.pid, pid, f_star, fb, dt)
-        u = jnp.where(f_star > 0, u, jnp.maximum(pid.command - spec.pid.rate_limit * dt, spec.pid.u_min))
-        pid = pid._replace(command=u, integral=jnp.where(f_star > 0, pid.integral, 0.0))
+        grasp = f_star > 0
+        new, u = pid_step(gains, spec.pid, pid, f_star, fb, dt)
+        u = jnp.where(grasp, u, jnp.maximum(pid.command - spec.pid.rate_limit * dt, spec.pid.u_min))
+        pid = new._replace(command=u, integral=jnp.where(grasp, new.integral, 0.0))
         new_cmd = jnp.stack([u, -ratio * u])
         enc = sig["encoder"] if spec.variant == "sata" else sig["position"]
         out = dict(target=f_star, force_true=sig["force_true"], force=sig["force"], estimate=est, feedback=fb,
@@ -909,7 +922,9 @@ def plot_control(res: dict, path: str | Path, title: str | None = None) -> Path:
     ax2.grid(alpha=0.3)
     ax2.legend(loc="lower right", fontsize=8)
     g = res["gains"]
-    ax.set_title(title or f"{res['variant']} {res['object']}: {res['target']:g} N step; PID kp {g['kp']:.3g} m/N, "
+    pre = res["preload"]
+    after = f" after {pre['force']:g} N pre-load" if pre["time_s"] > 0 else ""
+    ax.set_title(title or f"{res['variant']} {res['object']}: {res['target']:g} N step{after}; PID kp {g['kp']:.3g} m/N, "
                  f"ki {g['ki']:.3g} m/(N s), kd {g['kd']:.3g} m s/N", fontsize=10)
     return save_png(fig, path)
 

@@ -117,6 +117,18 @@ def test_closed_loop_true_feedback_pushes_force_up(loop, o2):
     np.testing.assert_array_equal(out["feedback"], out["force_true"])
 
 
+def test_release_ramps_at_the_rate_limit(loop, o2):
+    # After the step the command returns to u_min at the rate limit (the drive's speed), not faster.
+    run, _, fn = loop
+    tgt = control.step_target(4.0, 0.3, 100.0, total_s=S / 100.0)
+    out = fn(o2, run.params, control.PIDGains(*map(jnp.float32, control.HAND_GAINS["sata"])), tgt, jnp.zeros(2),
+             jax.random.key(0), "true")
+    c = np.asarray(out["command"])[31:]  # the command applied over each sample after the release
+    step = control.PID_CONFIGS["sata"].rate_limit / 100.0
+    assert c[0] > 4 * step
+    np.testing.assert_allclose(np.diff(c), -np.minimum(step, c[:-1]), atol=1e-7)
+
+
 def test_in_loop_estimate_equals_streaming_estimator(loop, o2, run_dir):
     from jaxglove.realtime import Estimator
 
