@@ -273,3 +273,19 @@ def test_contact_command_is_the_closing_stroke():
         out = control._simulate_jit()("bt", s3, cmd, jnp.broadcast_to(th, cmd.shape), jax.random.key(0))
         held.append(float(out["force_true"][-10:].mean()))
     assert held[0] < 0.05 < held[1], held
+
+
+def test_hold_trials_with_an_estimator_run_its_loop(loop, o2):
+    # Data aggregation: hold_trials(run=...) records the loop fed by that estimator's estimate, with
+    # the trial's target, gain scale and noise key (1.5 s: a 0.5 s hold at 3 N, then the release).
+    run, _, fn = loop
+    x, f = control.hold_trials("sata", o2, 1, 3, 1.5, targets=(3.0, 3.0), run=run)
+    rng = np.random.default_rng(3)
+    rng.uniform(3.0, 3.0)
+    scale = rng.uniform(0.6, 1.4)
+    gains = control.PIDGains(*(jnp.float32(scale * g) for g in control.HAND_GAINS["sata"]))
+    tgt = control.step_target(3.0, 1.5, 100.0, hold_s=0.5)
+    outs = {fb: fn(o2, run.params, gains, tgt, jnp.zeros(2), jax.random.key(3 * 7919), fb) for fb in ("estimate", "true")}
+    np.testing.assert_allclose(x[0], np.asarray(outs["estimate"]["channels"]), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(f[0], np.asarray(outs["estimate"]["force"]), rtol=1e-5, atol=1e-6)
+    assert np.abs(x[0, :, 3] - np.asarray(outs["true"]["channels"])[:, 3]).max() > 1e-3  # the feedback matters
