@@ -515,18 +515,30 @@ def residual_and_jacobian(problem: Problem, z: jax.Array) -> tuple[jax.Array, ja
   return r, jac
 
 
-def residual_and_fd_jacobian(problem: Problem, z: jax.Array, step: float = 1e-2
+def residual_and_fd_jacobian(problem: Problem, z: jax.Array, step: float = 1e-2, scheme: str = "central"
                              ) -> tuple[jax.Array, jax.Array]:
-  r"""``(r, J)`` with a central-difference Jacobian: ``J_j = (r(z + h e_j) - r(z - h e_j)) / 2h``.
+  r"""``(r, J)`` with a finite-difference Jacobian, all residual evaluations in one vmapped program.
 
-  The 2n + 1 residual evaluations run in one vmapped program (the peer of the benchmark: what a
-  black-box simulator offers, e.g. MuJoCo's ``python/mujoco/sysid`` toolbox).
+  ``scheme="central"``: ``J_j = (r(z + h e_j) - r(z - h e_j)) / 2h`` (2n + 1 evaluations).
+  ``scheme="forward"``: ``J_j = (r(z + h_j e_j) - r(z)) / h_j``, ``h_j = h max(1, |z_j|)``
+  (n + 1 evaluations): MuJoCo's ``python/mujoco/sysid`` toolbox (``mujoco.minimize.jacobian_fd``,
+  its default for ``scipy.optimize.least_squares`` too; there ``h = sqrt(eps_float64)`` and the
+  step points away from the nearer bound: here the coordinates are unbounded). These are the peers
+  of the benchmark: what a black-box simulator offers.
   """
   n = z.shape[0]
+  if scheme == "forward":
+    hs = step * jnp.maximum(1.0, jnp.abs(z))
+    rs = jax.vmap(lambda p: residual(problem, p))(jnp.concatenate([z[None], z[None] + jnp.diag(hs)], 0))
+    return rs[0], ((rs[1:] - rs[0]) / hs[:, None]).T
   eye = jnp.eye(n, dtype=z.dtype) * step
   pts = jnp.concatenate([z[None], z[None] + eye, z[None] - eye], 0)
   rs = jax.vmap(lambda p: residual(problem, p))(pts)
   return rs[0], ((rs[1:n + 1] - rs[n + 1:]) / (2 * step)).T
+
+
+#: Jacobians of `fit`: exact forward mode, central or forward (MuJoCo's) differences.
+JACOBIANS = ("exact", "fd", "fd_forward")
 
 
 @functools.lru_cache(maxsize=16)
@@ -535,7 +547,8 @@ def _compiled(kind: str, fd_step: float = 1e-2) -> Callable:
   if kind == "exact":
     fn = residual_and_jacobian
   else:
-    fn = functools.partial(residual_and_fd_jacobian, step=fd_step)
+    fn = functools.partial(residual_and_fd_jacobian, step=fd_step,
+                           scheme="forward" if kind == "fd_forward" else "central")
   return jax.jit(jax.vmap(fn, in_axes=(None, 0)))
 
 
@@ -956,8 +969,9 @@ def fit(
     seed: Seed of the perturbed starts.
     max_iter: Solver iterations.
     ftol: Relative cost-decrease tolerance.
-    jacobian: ``"exact"`` (forward-mode AD) or ``"fd"`` (central differences, for comparison).
-    fd_step: Central-difference step in unconstrained coordinates.
+    jacobian: ``"exact"`` (forward-mode AD), ``"fd"`` (central differences) or ``"fd_forward"``
+      (forward differences as MuJoCo's sysid toolbox; both for comparison).
+    fd_step: Finite-difference step in unconstrained coordinates.
     target_cost: Stop at this cost (benchmarks).
     progress_fn: ``progress_fn(iteration, best_cost)``.
 
@@ -971,8 +985,8 @@ def fit(
 
   if starts < 1:
     raise JaxgloveError(f"starts must be >= 1, got {starts}")
-  if jacobian not in ("exact", "fd"):
-    raise JaxgloveError(f"jacobian must be 'exact' or 'fd', got {jacobian!r}")
+  if jacobian not in JACOBIANS:
+    raise JaxgloveError(f"jacobian must be one of {JACOBIANS}, got {jacobian!r}")
   if method not in METHODS:
     raise JaxgloveError(f"unknown method '{method}' (choose from {', '.join(METHODS)})")
   ids = select_trials(dataset, trials, split, objects)

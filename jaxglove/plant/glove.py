@@ -9,7 +9,7 @@ Signal chain per physics substep (``dt`` about 0.5 ms):
   object -> sensors (load cells, encoder / potentiometer, current, FSR / dynamometer, BoA).
 
 MuJoCo contacts and joint limits are off (the MJCF has no constraint rows); the object force and the
-end-range torques are smooth penalties computed here and applied through ``xfrc_applied`` and
+end-range torques are smooth penalties computed here and applied as fingertip forces and
 ``qfrc_applied``. So MJX needs no constraint solver, every derivative exists (forward and reverse
 mode), and the tendon-sheath layer costs only a few fused elementwise operations per substep.
 
@@ -47,6 +47,10 @@ from flax import struct
 from jaxglove.errors import JaxgloveError
 from jaxglove.plant import drives, objects, sensors, tsm
 from jaxglove.plant._mjx import mjx
+from mujoco.mjx._src import forward as mjx_forward  # noqa: E402  (after the quiet import of mjx)
+from mujoco.mjx._src import passive as mjx_passive
+from mujoco.mjx._src import smooth as mjx_smooth
+from mujoco.mjx._src import support as mjx_support
 
 VARIANTS = ("sata", "bt")
 #: Sensor rates of the papers (Hz): SATA 100 Hz, BT 80 Hz.
@@ -265,7 +269,6 @@ class GloveModel:
   tip_sites: tuple[int, ...] = struct.field(pytree_node=False, default=())
   tip_bodies: tuple[int, ...] = struct.field(pytree_node=False, default=())
   tip_joints: tuple[tuple[int, ...], ...] = struct.field(pytree_node=False, default=())
-  nbody: int = struct.field(pytree_node=False, default=0)
 
 
 @struct.dataclass
@@ -319,6 +322,7 @@ def make_model(variant: str = "sata", rate_hz: float | None = None) -> GloveMode
   rate_hz = float(DEFAULT_RATE_HZ[variant] if rate_hz is None else rate_hz)
   n, dt = substeps_for(rate_hz)
   mj = load_mj_model(dt)
+  _check_lean_step(mj)
   d = mujoco.MjData(mj)
   jid = [mj.joint(j).qposadr[0] for j in JOINTS]
   d.qpos[jid] = Q_REST
@@ -336,7 +340,7 @@ def make_model(variant: str = "sata", rate_hz: float | None = None) -> GloveMode
         mjx_model=mx, q_rest=f32(Q_REST), q_low=f32(Q_LOW), q_high=f32(Q_HIGH),
         joint_scale=f32(JOINT_SCALE), tendon_rest=f32(tendon_rest), thumb_tip=f32(thumb),
         approach=f32(APPROACH), variant=variant, rate_hz=rate_hz, n_substeps=n, dt=dt,
-        tip_sites=tip_sites, tip_bodies=tip_bodies, tip_joints=tip_joints, nbody=mj.nbody)
+        tip_sites=tip_sites, tip_bodies=tip_bodies, tip_joints=tip_joints)
 
 
 def _mjx_model(model: GloveModel, params: GloveParams):
@@ -383,6 +387,73 @@ def passive_joint_torque(q: jax.Array, model: GloveModel, params: GloveParams) -
   w = params.hand_endrange_width
   a = params.hand_endrange_torque
   return -k * (q - model.q_rest) - a * (jnp.exp((q - model.q_high) / w) - jnp.exp((model.q_low - q) / w))
+
+
+@jax.custom_jvp
+def _spd_solve(a: jax.Array, b: jax.Array) -> jax.Array:
+  r"""``x = A^{-1} b`` for a symmetric positive definite ``A [n, n]`` (Cholesky), ``b [n]``.
+
+  Forward mode reuses the primal factor: ``dx = A^{-1} (db - dA x)`` (one pair of triangular solves
+  for all tangents, instead of differentiating the factorisation and both solves).
+  """
+  return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(a), b)
+
+
+@_spd_solve.defjvp
+def _spd_solve_jvp(primals, tangents):
+  a, b = primals
+  da, db = tangents
+  c = jax.scipy.linalg.cho_factor(a)
+  x = jax.scipy.linalg.cho_solve(c, b)
+  return x, jax.scipy.linalg.cho_solve(c, db - da @ x)
+
+
+def _check_lean_step(mj: mujoco.MjModel) -> None:
+  """The model features that `_mjx_step` leaves out must be absent (see its docstring)."""
+  ok = (mj.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+        and mj.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+        and not mj.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+        and mj.ncam == 0 and mj.nsensor == 0 and mj.na == 0 and mj.neq == 0
+        and not np.any(mj.tendon_armature) and not np.any(mj.jnt_limited)
+        and not np.any(mj.tendon_limited) and not np.any(mj.dof_frictionloss))
+  if not ok:
+    raise JaxgloveError(f"{ASSET} uses a MuJoCo feature that the glove's lean MJX step leaves out")
+
+
+def _mjx_step(m, d, bodies: tuple[int, ...], force: jax.Array, torque: jax.Array):
+  r"""``mjx.step`` (Euler) of the glove MJCF with forces ``force, torque [B, 3]`` on ``bodies`` at their COM.
+
+  The same operations as ``mjx.step(m, d.replace(xfrc_applied=...))`` for this model, minus the
+  stages whose result is zero or unused here (checked by `_check_lean_step` when the model is built):
+  tendon armature (zero: no ``M += J^T A J`` and no tendon bias force), the factorisation of ``M``
+  and ``qacc_smooth = M^{-1} f`` (the Euler step solves with ``M + dt D`` instead), contacts and
+  constraints (none), cameras and sensors (none), and ``xfrc_applied`` accumulated over every body
+  (only the fingertip bodies carry a force). The Euler step (implicit joint damping ``D``):
+
+  .. math:: (M + h D)\,\dot v = f_{passive} - c(q, v) + J_{ten}^T u + \tau + J_b^T F_b, \quad
+     v' = v + h \dot v, \quad q' = q + h v'
+
+  solved by `_spd_solve` (forward mode reuses the primal Cholesky factor). ``d.qacc`` is not
+  updated (nothing reads it; MJX's step stores it only as the next warm start).
+  """
+  smooth = mjx_smooth
+  d = smooth.kinematics(m, d)
+  d = smooth.com_pos(m, d)
+  d = smooth.tendon(m, d)
+  d = smooth.crb(m, d)
+  d = smooth.transmission(m, d)
+  d = d.tree_replace({"_impl.actuator_velocity": d._impl.actuator_moment @ d.qvel,
+                      "_impl.ten_velocity": d._impl.ten_J @ d.qvel})
+  d = smooth.com_vel(m, d)
+  d = mjx_passive.passive(m, d)
+  d = smooth.rne(m, d)
+  d = mjx_forward.fwd_actuation(m, d)
+  idx = jnp.array(bodies)
+  qfrc_x = jax.vmap(mjx_support.apply_ft, in_axes=(None, None, 0, 0, 0, 0))(
+      m, d, force, torque, d.xipos[idx], idx).sum(0)
+  qfrc = d.qfrc_passive - d.qfrc_bias + d.qfrc_actuator + d.qfrc_applied + qfrc_x
+  qacc = _spd_solve(d._impl.M + jnp.diag(m.opt.timestep * m.dof_damping), qfrc)
+  return mjx_forward._advance(m, d.replace(qfrc_smooth=qfrc), d.act_dot, qacc)
 
 
 def _substep(model: GloveModel, params: GloveParams, m, carry, command, theta):
@@ -434,15 +505,11 @@ def _substep(model: GloveModel, params: GloveParams, m, carry, command, theta):
     force = objects.kelvin_voigt_force(delta, rate, params.object_stiffness,
                                        params.object_damping)  # [2]
     f = force[:, None] * model.approach
-    bodies = jnp.array(model.tip_bodies)
-    torque = jnp.cross(tips - d.xipos[bodies], f)
-    xfrc = jnp.zeros((model.nbody, 6), d.xfrc_applied.dtype).at[bodies].set(
-        jnp.concatenate([f, torque], axis=-1))
+    torque = jnp.cross(tips - d.xipos[jnp.array(model.tip_bodies)], f)
   with jax.named_scope("hand_passive"):
     tau = passive_joint_torque(d.qpos, model, params)
   with jax.named_scope("mjx_step"):
-    d = d.replace(ctrl=-tension_d, qfrc_applied=tau, xfrc_applied=xfrc)
-    d = mjx.step(m, d)
+    d = _mjx_step(m, d.replace(ctrl=-tension_d, qfrc_applied=tau), model.tip_bodies, f, torque)
   new = GloveState(data=d, drive_pos=pos, drive_vel=vel, node=node, direction=direction)
   aux = dict(tension_p=tension_p, tension_d=tension_d, current=current, force=force, delta=delta,
              wrap=theta + params.theta_offset, pos=pos, vel=vel, direction=direction[::2])
