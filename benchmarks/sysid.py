@@ -7,11 +7,14 @@ sensor-noise model; full: 4 trials of O4 from the SATA protocol ``simulate(quick
 plant_overrides=...)``), starting 20-25 % away. Both run the same `jaxglove.sysid.fit` (equal-weight
 prefit, then the noise-weighted fit; Levenberg-Marquardt, identical damping logic) on one batched
 residual-and-Jacobian program: ``jax.jacfwd`` (exact) or ``2n + 1`` residual evaluations vmapped in
-one program (central differences, step 1e-2 in the logistic coordinates). The exact fit first runs to
+one program (central differences), or ``n + 1`` (forward differences, the scheme of MuJoCo's
+``python/mujoco/sysid`` toolbox, ``mujoco.minimize.jacobian_fd``), each over a sweep of steps in the
+logistic coordinates. The exact fit first runs to
 convergence (ftol 1e-7); its final cost (+0.1 %) is the target that both are then timed to reach
 (compilation excluded: each program is warmed up first; exact and FD alternate, twice each, the
 faster run of each is kept). ``ratio = peer_s / jaxglove_s``; rollouts count residual evaluations
-(a central-difference Jacobian is 2n + 1 rollouts, an exact one a single forward-mode rollout).
+(a central-difference Jacobian is 2n + 1 rollouts, a forward one n + 1, an exact one a single
+forward-mode rollout).
 
 Run: ``python -m benchmarks.sysid [--full]`` or ``python -m benchmarks.run --suite sysid``.
 
@@ -93,11 +96,13 @@ def full_dataset(seed: int = 0):
     return ds.select(ds.trial_indices("train")[:4])
 
 
-def run(quick: bool = True, fd_steps: tuple = (1e-2, 3e-3)) -> list[dict]:
-    """Rows ``sysid/lm_exact_vs_fd[_h]``: the whole fit (std prefit + weighted fit) to the same cost.
+def run(quick: bool = True, central_steps: tuple = (1e-2, 3e-3, 1e-3),
+                forward_steps: tuple = (1e-2, 3e-3, 1e-3, 3e-4)) -> list[dict]:
+    """Rows ``sysid/lm_exact_vs_fd[_forward]_h``: the whole fit (std prefit + weighted fit) to the same cost.
 
-    One row per central-difference step in ``fd_steps`` (logistic coordinates), all against the
-    same exact runs.
+    One row per finite-difference scheme and step (logistic coordinates: central differences with
+    ``central_steps``, forward differences as MuJoCo's sysid toolbox with ``forward_steps``), all
+    against the same exact runs.
     """
     import jax.numpy as jnp
 
@@ -109,9 +114,10 @@ def run(quick: bool = True, fd_steps: tuple = (1e-2, 3e-3)) -> list[dict]:
         truth["object_stiffness"] = float(np.mean([t.meta["stiffness"] for t in ds.trials]))
     problem = sysid.build_problem(ds, NAMES, list(range(ds.num_trials)))
     z0 = sysid.to_unconstrained(problem, np.array([START[k] for k in NAMES]))[None]
-    methods = [("exact", 1e-2)] + [("fd", h) for h in fd_steps]
-    for kind, h in methods:  # compile + warm up
-        sysid._compiled(kind, h)(problem, jnp.asarray(z0, jnp.float32))
+    methods = ([("exact", 1e-2)] + [("fd", h) for h in central_steps]
+               + [("fd_forward", h) for h in forward_steps])
+    for kind, h in methods:  # compile (one program per kind) + warm up
+        sysid._compiled(kind)(problem, jnp.asarray(z0, jnp.float32), h)
     fit = lambda jac, h, **kw: sysid.fit(ds, NAMES, init=START, max_iter=30, jacobian=jac, fd_step=h, **kw)
     ref = fit("exact", 1e-2, ftol=1e-7)
     target = ref.cost * (1 + 1e-3)
@@ -122,45 +128,48 @@ def run(quick: bool = True, fd_steps: tuple = (1e-2, 3e-3)) -> list[dict]:
         res.cpu_s = time.process_time() - c0
         if m not in timed or res.cpu_s < timed[m].cpu_s:
             timed[m] = res
-    return [_row(timed[methods[0]], timed[m], m[1], target, ds, truth, quick) for m in methods[1:]]
+    return [_row(timed[methods[0]], timed[m], m, target, ds, truth, quick) for m in methods[1:]]
 
 
-def _row(ex, fd, step, target, ds, truth, quick) -> dict:
+def _row(ex, fd, method, target, ds, truth, quick) -> dict:
     from benchmarks.common import device_name
 
+    kind, step = method
     err = lambda res: {k: float(res.params[k] / truth[k] - 1) for k in NAMES}
-    width = 2 * len(NAMES) + 1
+    width = (2 if kind == "fd" else 1) * len(NAMES) + 1
+    scheme = "central" if kind == "fd" else "forward"
     row = {
-        "name": "sysid/lm_exact_vs_fd" + ("" if quick else "_protocol") + f"_h{step:g}",
-        "fd_step": step,
-        "device": device_name(),
-        "jaxglove_s": ex.time_s,
-        "peer": "central-difference Jacobian (2n + 1 residuals vmapped), same fit",
-        "peer_s": fd.time_s,
-        "ratio": fd.time_s / ex.time_s,
-        "cpu_ratio": fd.cpu_s / ex.cpu_s,
-        "cpu_s": ex.cpu_s,
-        "peer_cpu_s": fd.cpu_s,
-        "iterations": ex.iterations,
-        "peer_iterations": fd.iterations,
-        "evaluations": ex.evaluations,
-        "peer_evaluations": fd.evaluations,
-        "rollouts": ex.evaluations,
-        "peer_rollouts": fd.evaluations * width,
-        "cost": ex.cost,
-        "peer_cost": fd.cost,
-        "target_cost": target,
-        "peer_reached_target": bool(fd.cost <= target),
-        "s_per_evaluation": ex.time_s / max(ex.evaluations, 1),
-        "peer_s_per_evaluation": fd.time_s / max(fd.evaluations, 1),
-        "trials": ds.num_trials,
-        "samples_per_trial": int(ds.trial_lengths()[0]),
-        "rel_error": err(ex),
-        "peer_rel_error": err(fd),
-        "load_average": list(os.getloadavg()),
+            "name": f"sysid/lm_exact_vs_{kind}" + ("" if quick else "_protocol") + f"_h{step:g}",
+            "fd_scheme": scheme,
+            "fd_step": step,
+            "device": device_name(),
+            "jaxglove_s": ex.time_s,
+            "peer": f"{scheme}-difference Jacobian ({width} residuals vmapped), same fit",
+            "peer_s": fd.time_s,
+            "ratio": fd.time_s / ex.time_s,
+            "cpu_ratio": fd.cpu_s / ex.cpu_s,
+            "cpu_s": ex.cpu_s,
+            "peer_cpu_s": fd.cpu_s,
+            "iterations": ex.iterations,
+            "peer_iterations": fd.iterations,
+            "evaluations": ex.evaluations,
+            "peer_evaluations": fd.evaluations,
+            "rollouts": ex.evaluations,
+            "peer_rollouts": fd.evaluations * width,
+            "cost": ex.cost,
+            "peer_cost": fd.cost,
+            "target_cost": target,
+            "peer_reached_target": bool(fd.cost <= target),
+            "s_per_evaluation": ex.time_s / max(ex.evaluations, 1),
+            "peer_s_per_evaluation": fd.time_s / max(fd.evaluations, 1),
+            "trials": ds.num_trials,
+            "samples_per_trial": int(ds.trial_lengths()[0]),
+            "rel_error": err(ex),
+            "peer_rel_error": err(fd),
+            "load_average": list(os.getloadavg()),
     }
-    row["note"] = (f"LM iterations {ex.iterations} (exact) vs {fd.iterations} (FD, h={step:g}) to cost "
-                   f"{target:.6g}; CPU {ex.cpu_s:.2f} s vs {fd.cpu_s:.2f} s")
+    row["note"] = (f"LM iterations {ex.iterations} (exact) vs {fd.iterations} ({scheme}, h={step:g}) to cost "
+                                  f"{target:.6g}; CPU {ex.cpu_s:.2f} s vs {fd.cpu_s:.2f} s")
     return row
 
 

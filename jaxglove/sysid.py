@@ -542,14 +542,17 @@ JACOBIANS = ("exact", "fd", "fd_forward")
 
 
 @functools.lru_cache(maxsize=16)
-def _compiled(kind: str, fd_step: float = 1e-2) -> Callable:
-  """Jitted ``(problem, z [K, n]) -> (r [K, m], J [K, m, n])`` vmapped over K starts."""
+def _compiled(kind: str) -> Callable:
+  """``(problem, z [K, n], fd_step=1e-2) -> (r [K, m], J [K, m, n])``, jitted, vmapped over K starts.
+
+  The step is traced (one program per kind for every step); the exact Jacobian ignores it.
+  """
   if kind == "exact":
-    fn = residual_and_jacobian
+    fn = lambda problem, z, step: residual_and_jacobian(problem, z)
   else:
-    fn = functools.partial(residual_and_fd_jacobian, step=fd_step,
-                           scheme="forward" if kind == "fd_forward" else "central")
-  return jax.jit(jax.vmap(fn, in_axes=(None, 0)))
+    fn = functools.partial(residual_and_fd_jacobian, scheme="forward" if kind == "fd_forward" else "central")
+  batched = jax.jit(jax.vmap(fn, in_axes=(None, 0, None)))
+  return lambda problem, z, fd_step=1e-2: batched(problem, z, jnp.float32(fd_step))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1000,7 +1003,7 @@ def fit(
       float(init.get(lab, init.get(lab.split("[")[0], getattr(defaults, lab.split("[")[0]))))
       for lab in problem.labels])
   z0 = start_points(problem, theta0, starts, spread, seed)
-  fn = _compiled(jacobian, fd_step)
+  fn = functools.partial(_compiled(jacobian), fd_step=fd_step)
   prefit = None
   if prefit_scale is not None and not (isinstance(scale, str) and scale == prefit_scale):
     coarse = build_problem(dataset, names, ids, channels=channels, scale=prefit_scale)
