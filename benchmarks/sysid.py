@@ -114,12 +114,16 @@ def run(quick: bool = True, central_steps: tuple = (1e-2, 3e-3, 1e-3),
         truth["object_stiffness"] = float(np.mean([t.meta["stiffness"] for t in ds.trials]))
     problem = sysid.build_problem(ds, NAMES, list(range(ds.num_trials)))
     z0 = sysid.to_unconstrained(problem, np.array([START[k] for k in NAMES]))[None]
-    methods = ([("exact", 1e-2)] + [("fd", h) for h in central_steps]
-               + [("fd_forward", h) for h in forward_steps])
-    for kind, h in methods:  # compile (one program per kind) + warm up
-        sysid._compiled(kind)(problem, jnp.asarray(z0, jnp.float32), h)
-    fit = lambda jac, h, **kw: sysid.fit(ds, NAMES, init=START, max_iter=30, jacobian=jac, fd_step=h, **kw)
-    ref = fit("exact", 1e-2, ftol=1e-7)
+    methods = ([("exact", 1e-2, True)] + [("fd", h, True) for h in central_steps]
+               + [("fd_forward", h, True) for h in forward_steps] + [("exact", 1e-2, False)])
+    z = jnp.asarray(z0, jnp.float32)
+    r0 = sysid._compiled_residual()(problem, z)
+    for kind, h, _ in methods:  # compile (one program per kind) + warm up
+        sysid._compiled(kind)(problem, z, h)
+        sysid._compiled_jacobian(kind)(problem, z, r0, h)
+    fit = lambda jac, h, lazy, **kw: sysid.fit(ds, NAMES, init=START, max_iter=30, jacobian=jac, fd_step=h,
+                                               lazy_jacobian=lazy, **kw)
+    ref = fit("exact", 1e-2, True, ftol=1e-7)
     target = ref.cost * (1 + 1e-3)
     timed = {}
     for m in methods * 2:  # alternate; keep the faster of two runs each
@@ -144,7 +148,7 @@ def _row(ex, fd, method, target, ds, truth, quick) -> dict:
             "fd_step": step,
             "device": device_name(),
             "jaxglove_s": ex.time_s,
-            "peer": f"{scheme}-difference Jacobian ({width} residuals vmapped), same fit",
+            "peer": f"{scheme} Jacobian ({width} residuals vmapped per Jacobian), same fit",
             "peer_s": fd.time_s,
             "ratio": fd.time_s / ex.time_s,
             "cpu_ratio": fd.cpu_s / ex.cpu_s,

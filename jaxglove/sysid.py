@@ -537,6 +537,19 @@ def residual_and_fd_jacobian(problem: Problem, z: jax.Array, step: float = 1e-2,
   return rs[0], ((rs[1:n + 1] - rs[n + 1:]) / (2 * step)).T
 
 
+def fd_jacobian(problem: Problem, z: jax.Array, r: jax.Array, step: float = 1e-2, scheme: str = "central"
+                ) -> jax.Array:
+  """The finite-difference ``J [m, n]`` of `residual_and_fd_jacobian` given ``r = r(z)``: n or 2n residuals."""
+  n = z.shape[0]
+  if scheme == "forward":
+    hs = step * jnp.maximum(1.0, jnp.abs(z))
+    rs = jax.vmap(lambda p: residual(problem, p))(z[None] + jnp.diag(hs))
+    return ((rs - r) / hs[:, None]).T
+  eye = jnp.eye(n, dtype=z.dtype) * step
+  rs = jax.vmap(lambda p: residual(problem, p))(jnp.concatenate([z[None] + eye, z[None] - eye], 0))
+  return ((rs[:n] - rs[n:]) / (2 * step)).T
+
+
 #: Jacobians of `fit`: exact forward mode, central or forward (MuJoCo's) differences.
 JACOBIANS = ("exact", "fd", "fd_forward")
 
@@ -553,6 +566,22 @@ def _compiled(kind: str) -> Callable:
     fn = functools.partial(residual_and_fd_jacobian, scheme="forward" if kind == "fd_forward" else "central")
   batched = jax.jit(jax.vmap(fn, in_axes=(None, 0, None)))
   return lambda problem, z, fd_step=1e-2: batched(problem, z, jnp.float32(fd_step))
+
+
+@functools.lru_cache(maxsize=1)
+def _compiled_residual() -> Callable:
+  """Jitted ``(problem, z [K, n]) -> r [K, m]``."""
+  return jax.jit(jax.vmap(residual, in_axes=(None, 0)))
+
+
+@functools.lru_cache(maxsize=16)
+def _compiled_jacobian(kind: str) -> Callable:
+  """``(problem, z [K, n], r [K, m], fd_step=1e-2) -> J [K, m, n]`` (exact: the `_compiled` program)."""
+  if kind == "exact":
+    return lambda problem, z, r, fd_step=1e-2: _compiled("exact")(problem, z)[1]
+  fn = functools.partial(fd_jacobian, scheme="forward" if kind == "fd_forward" else "central")
+  batched = jax.jit(jax.vmap(fn, in_axes=(None, 0, 0, None)))
+  return lambda problem, z, r, fd_step=1e-2: batched(problem, z, r, jnp.float32(fd_step))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -573,6 +602,7 @@ class SolveTrace:
   evaluations: int
   converged: np.ndarray  # [K] bool
   time_s: float
+  jacobians: int = 0  # Jacobian evaluations (= evaluations unless lazy)
 
 
 def lm_step(jtj: np.ndarray, g: np.ndarray, lam: float) -> np.ndarray:
@@ -613,6 +643,8 @@ def solve(
     learning_rate: float = 0.05,
     target_cost: float | None = None,
     callback: Callable[[int, float], None] | None = None,
+    residual_fn: Callable[[np.ndarray], np.ndarray] | None = None,
+    jacobian_fn: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
 ) -> SolveTrace:
   r"""Minimise ``C(z) = 1/2 |r(z)|^2`` from K starts at once with a batched ``rj``.
 
@@ -626,7 +658,9 @@ def solve(
   (``lambda = 0``) whose step is halved until the cost decreases. ``"adam"``: `optax.adam` on ``g``.
 
   Every iteration makes exactly one call of ``rj`` (the trial point's Jacobian is kept for the
-  next step when accepted). A start stops when an accepted step lowers the cost by less than
+  next step when accepted); with ``residual_fn`` and ``jacobian_fn`` (LM and GN) a trial point gets
+  only its residual and an accepted one then its Jacobian, as MINPACK's ``lmder`` and MuJoCo's
+  ``mujoco.minimize.least_squares`` do (a rejected step costs one residual). A start stops when an accepted step lowers the cost by less than
   ``ftol`` relative, a rejected LM step's predicted decrease is below ``ftol`` relative (the
   quadratic model sees no more progress; each further rejection would cost an evaluation), the
   step is below ``xtol (|z| + xtol)``, the gradient's max-norm is below ``gtol``, its cost reaches
@@ -642,6 +676,8 @@ def solve(
     learning_rate: Adam step size in z units.
     target_cost: Stop a start once its cost is at or below this (benchmarks: "to the same cost").
     callback: ``callback(iteration, best_cost)`` after each iteration.
+    residual_fn: ``z [K, n] -> r [K, m]`` for trial points (lazy Jacobians; with ``jacobian_fn``).
+    jacobian_fn: ``(z [K, n], r [K, m]) -> J [K, m, n]`` at accepted points.
 
   Returns:
     `SolveTrace`.
@@ -659,8 +695,13 @@ def solve(
     bad = ~np.isfinite(r).all(axis=1) | ~np.isfinite(j).all(axis=(1, 2))
     return r, j, np.where(bad, np.inf, 0.5 * np.sum(np.where(np.isfinite(r), r, 0.0) ** 2, axis=1))
 
+  def residuals(zz):
+    r = np.asarray(residual_fn(zz.astype(np.float32)), np.float64)
+    return r, np.where(np.isfinite(r).all(axis=1), 0.5 * np.sum(np.where(np.isfinite(r), r, 0.0) ** 2, axis=1), np.inf)
+
+  lazy = residual_fn is not None and jacobian_fn is not None and method != "adam"
   r, jac, cost = evaluate(z)
-  evals = 1
+  evals = jacs = 1
   lam = np.full(k, lam0)
   nu = np.full(k, 2.0)
   alpha = np.ones(k)
@@ -685,6 +726,7 @@ def solve(
       z = np.where(done[:, None], z, z + np.asarray(upd, np.float64))
       r, jac, cost = evaluate(z)
       evals += 1
+      jacs += 1
       better = cost < best_cost
       best_z[better], best_cost[better], best_r[better], best_j[better] = (
           z[better], cost[better], r[better], jac[better])
@@ -704,8 +746,14 @@ def solve(
         done[s] = True
         delta[s] = 0.0
     z_try = z + delta
-    r2, j2, c2 = evaluate(z_try)
+    if lazy:
+      r2, c2 = residuals(z_try)
+      j2 = jac
+    else:
+      r2, j2, c2 = evaluate(z_try)
+      jacs += 1
     evals += 1
+    accepted = np.zeros(k, bool)
     for s in range(k):
       if done[s]:
         continue
@@ -717,6 +765,7 @@ def solve(
       if np.isfinite(c2[s]) and c2[s] < cost[s] and (method == "gn" or gain > 0):
         rel = (cost[s] - c2[s]) / max(cost[s], 1e-300)
         z[s], r[s], jac[s], cost[s] = z_try[s], r2[s], j2[s], c2[s]
+        accepted[s] = True
         lam[s] *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3) if method == "lm" else 1.0
         nu[s], alpha[s] = 2.0, 1.0
         if rel <= ftol or small_step:
@@ -732,6 +781,12 @@ def solve(
         done[s] |= small_step
       if target_cost is not None and cost[s] <= target_cost:
         done[s] = True
+    if lazy and accepted.any():
+      j2 = np.asarray(jacobian_fn(z.astype(np.float32), r.astype(np.float32)), np.float64)
+      jacs += 1
+      jac[accepted] = j2[accepted]
+      bad = accepted & ~np.isfinite(j2).all(axis=(1, 2))
+      done |= bad
     history.append(float(np.min(cost)))
     if callback:
       callback(it, history[-1])
@@ -741,7 +796,7 @@ def solve(
   else:
     conv = done.copy()
   return SolveTrace(z=z, cost=cost, r=r, jac=jac, history=history, iterations=it, evaluations=evals,
-                    converged=conv, time_s=time.perf_counter() - t0)
+                    converged=conv, time_s=time.perf_counter() - t0, jacobians=jacs)
 
 
 def covariance(jac_z: np.ndarray, r: np.ndarray, dtheta_dz: np.ndarray) -> tuple[np.ndarray, float]:
@@ -822,7 +877,8 @@ class FitResult:
     correlation: ``[n, n]`` parameter correlation matrix (list of lists).
     information: label -> channel -> share of the parameter's Fisher information
       ``diag(J_theta^T J_theta)`` that the channel carries (which signals identify it).
-    method, starts, iterations, evaluations, converged, time_s: solver facts.
+    method, starts, iterations, evaluations, converged, time_s: solver facts (evaluations: residuals).
+    jacobians: Jacobian evaluations.
     start_costs: final cost of every start.
     history: best cost after each iteration (of the fit with ``scale``).
     prefit_history: the same for the prefit with ``prefit_scale`` (empty without one).
@@ -859,6 +915,7 @@ class FitResult:
   problem: Any = None
   z: Any = None
   sim: Any = None
+  jacobians: int = 0
 
   def to_json(self) -> dict:
     """JSON-ready summary: ``params``, ``stderr``, ``cost`` first, then the rest."""
@@ -950,6 +1007,7 @@ def fit(
     fd_step: float = 1e-2,
     target_cost: float | None = None,
     progress_fn: Callable[[int, float], None] | None = None,
+    lazy_jacobian: bool = True,
 ) -> FitResult:
   """Fit plant parameters to recorded trials (host driver around the jitted residual-Jacobian).
 
@@ -977,6 +1035,7 @@ def fit(
     fd_step: Finite-difference step in unconstrained coordinates.
     target_cost: Stop at this cost (benchmarks).
     progress_fn: ``progress_fn(iteration, best_cost)``.
+    lazy_jacobian: Trial points get only their residual, accepted ones then their Jacobian (`solve`).
 
   Returns:
     `FitResult`.
@@ -1004,17 +1063,25 @@ def fit(
       for lab in problem.labels])
   z0 = start_points(problem, theta0, starts, spread, seed)
   fn = functools.partial(_compiled(jacobian), fd_step=fd_step)
+
+  def programs(prob):
+    if not lazy_jacobian:
+      return {}
+    jac = _compiled_jacobian(jacobian)
+    return dict(residual_fn=lambda z: _compiled_residual()(prob, jnp.asarray(z)),
+                jacobian_fn=lambda z, r: jac(prob, jnp.asarray(z), jnp.asarray(r), fd_step))
   prefit = None
   if prefit_scale is not None and not (isinstance(scale, str) and scale == prefit_scale):
     coarse = build_problem(dataset, names, ids, channels=channels, scale=prefit_scale)
     prefit = solve(lambda z: fn(coarse, jnp.asarray(z)), z0, method=method, max_iter=max_iter, ftol=ftol,
-                   callback=progress_fn)
+                   callback=progress_fn, **programs(coarse))
     z0 = prefit.z
   trace = solve(lambda z: fn(problem, jnp.asarray(z)), z0, method=method, max_iter=max_iter, ftol=ftol,
-                target_cost=target_cost, callback=progress_fn)
+                target_cost=target_cost, callback=progress_fn, **programs(problem))
   if prefit is not None:
     trace = dataclasses.replace(trace, iterations=prefit.iterations + trace.iterations,
                                 evaluations=prefit.evaluations + trace.evaluations,
+                                jacobians=prefit.jacobians + trace.jacobians,
                                 time_s=prefit.time_s + trace.time_s)
   return _result(problem, trace, ids, dataset, method, starts, theta0, prefit)
 
@@ -1055,7 +1122,7 @@ def _result(problem: Problem, trace: SolveTrace, ids, dataset, method, starts, t
       correlation=np.round(corr, 4).tolist(),
       information={l: {c: float(share[k, j]) for k, c in enumerate(problem.channels)} for j, l in enumerate(labels)},
       method=method, starts=int(starts),
-      iterations=int(trace.iterations), evaluations=int(trace.evaluations),
+      iterations=int(trace.iterations), evaluations=int(trace.evaluations), jacobians=int(trace.jacobians),
       converged=bool(trace.converged[best]), time_s=float(trace.time_s),
       start_costs=[float(c) for c in trace.cost], history=[float(h) for h in trace.history],
       prefit_history=[] if prefit is None else [float(h) for h in prefit.history],

@@ -59,6 +59,20 @@ def test_solver_fits_exponential(method):
   assert np.all(np.diff(tr.history) <= 1e-12), "best cost never increases"
 
 
+@pytest.mark.parametrize("method", ["lm", "gn"])
+def test_lazy_jacobians_take_the_same_steps(method):
+  # residuals at trial points, Jacobians only at accepted ones (MINPACK / mujoco.minimize): the
+  # iterates are those of the eager solver, the rejected trials cost no Jacobian
+  rj, _ = _exp_problem()
+  z0 = np.array([[0.2, 4.0], [1.0, 6.0]])  # far starts: some trial steps are rejected
+  eager = sysid.solve(rj, z0, method=method, max_iter=60)
+  lazy = sysid.solve(rj, z0, method=method, max_iter=60, residual_fn=lambda z: rj(z)[0],
+                     jacobian_fn=lambda z, r: rj(z)[1])
+  np.testing.assert_allclose(lazy.z, eager.z, rtol=1e-12)
+  assert lazy.history == eager.history and lazy.evaluations == eager.evaluations
+  assert eager.jacobians == eager.evaluations and lazy.jacobians < lazy.evaluations
+
+
 def test_adam_lowers_cost():
   rj, _ = _exp_problem()
   tr = sysid.solve(rj, np.array([[1.0, 0.5]]), method="adam", max_iter=200, learning_rate=0.05)
