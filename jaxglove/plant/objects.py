@@ -3,7 +3,7 @@
 The object is not a MuJoCo body: MuJoCo contacts are disabled in the glove MJCF so that MJX has no
 constraint rows (no solver while_loop: reverse-mode gradients and cheap batched steps). Instead the
 fingertip penetration is computed here and the Kelvin-Voigt force is applied to the distal phalanges
-through ``xfrc_applied`` (at the pad, so with the moment ``(p - com) x F``).
+(at the pad: at the body's COM with the moment ``(p - com) x F``).
 
 Geometry (``jaxglove.plant.glove``): the object is held against the thumb support and its far
 surface lies ``object_span`` away along the pinch axis (thumb toward fingertips). SATA: the 5 cm
