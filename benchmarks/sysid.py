@@ -118,9 +118,11 @@ def run(quick: bool = True, central_steps: tuple = (1e-2, 3e-3, 1e-3),
                + [("fd_forward", h, True) for h in forward_steps] + [("exact", 1e-2, False)])
     z = jnp.asarray(z0, jnp.float32)
     r0 = sysid._compiled_residual()(problem, z)
-    for kind, h, _ in methods:  # compile (one program per kind) + warm up
-        sysid._compiled(kind)(problem, z, h)
-        sysid._compiled_jacobian(kind)(problem, z, r0, h)
+    for kind, h, lazy in methods:  # compile (one program per kind) + warm up
+        if lazy:
+            sysid._compiled_jacobian(kind)(problem, z, r0, h)
+        else:
+            sysid._compiled(kind)(problem, z, h)
     fit = lambda jac, h, lazy, **kw: sysid.fit(ds, NAMES, init=START, max_iter=30, jacobian=jac, fd_step=h,
                                                lazy_jacobian=lazy, **kw)
     ref = fit("exact", 1e-2, True, ftol=1e-7)
@@ -138,42 +140,45 @@ def run(quick: bool = True, central_steps: tuple = (1e-2, 3e-3, 1e-3),
 def _row(ex, fd, method, target, ds, truth, quick) -> dict:
     from benchmarks.common import device_name
 
-    kind, step = method
+    kind, step, lazy = method
     err = lambda res: {k: float(res.params[k] / truth[k] - 1) for k in NAMES}
-    width = (2 if kind == "fd" else 1) * len(NAMES) + 1
-    scheme = "central" if kind == "fd" else "forward"
+    width = {"fd": 2 * len(NAMES), "fd_forward": len(NAMES), "exact": 1}[kind]  # rollouts per Jacobian
+    scheme = {"fd": "central", "fd_forward": "forward", "exact": "exact (eager Jacobians)"}[kind]
     row = {
-            "name": f"sysid/lm_exact_vs_{kind}" + ("" if quick else "_protocol") + f"_h{step:g}",
-            "fd_scheme": scheme,
-            "fd_step": step,
-            "device": device_name(),
-            "jaxglove_s": ex.time_s,
-            "peer": f"{scheme} Jacobian ({width} residuals vmapped per Jacobian), same fit",
-            "peer_s": fd.time_s,
-            "ratio": fd.time_s / ex.time_s,
-            "cpu_ratio": fd.cpu_s / ex.cpu_s,
-            "cpu_s": ex.cpu_s,
-            "peer_cpu_s": fd.cpu_s,
-            "iterations": ex.iterations,
-            "peer_iterations": fd.iterations,
-            "evaluations": ex.evaluations,
-            "peer_evaluations": fd.evaluations,
-            "rollouts": ex.evaluations,
-            "peer_rollouts": fd.evaluations * width,
-            "cost": ex.cost,
-            "peer_cost": fd.cost,
-            "target_cost": target,
-            "peer_reached_target": bool(fd.cost <= target),
-            "s_per_evaluation": ex.time_s / max(ex.evaluations, 1),
-            "peer_s_per_evaluation": fd.time_s / max(fd.evaluations, 1),
-            "trials": ds.num_trials,
-            "samples_per_trial": int(ds.trial_lengths()[0]),
-            "rel_error": err(ex),
-            "peer_rel_error": err(fd),
-            "load_average": list(os.getloadavg()),
+        "name": f"sysid/lm_exact_vs_{kind}" + ("" if quick else "_protocol") + ("" if lazy else "_eager")
+        + f"_h{step:g}",
+        "fd_scheme": scheme,
+        "fd_step": step,
+        "device": device_name(),
+        "jaxglove_s": ex.time_s,
+        "peer": f"{scheme} Jacobian ({width} residuals vmapped per Jacobian), same fit",
+        "peer_s": fd.time_s,
+        "ratio": fd.time_s / ex.time_s,
+        "cpu_ratio": fd.cpu_s / ex.cpu_s,
+        "cpu_s": ex.cpu_s,
+        "peer_cpu_s": fd.cpu_s,
+        "iterations": ex.iterations,
+        "peer_iterations": fd.iterations,
+        "evaluations": ex.evaluations,
+        "peer_evaluations": fd.evaluations,
+        "jacobians": ex.jacobians,
+        "peer_jacobians": fd.jacobians,
+        "rollouts": ex.evaluations + ex.jacobians,  # primal rollouts (each exact J: 1 + 4 tangents)
+        "peer_rollouts": fd.evaluations + fd.jacobians * width,
+        "cost": ex.cost,
+        "peer_cost": fd.cost,
+        "target_cost": target,
+        "peer_reached_target": bool(fd.cost <= target),
+        "s_per_evaluation": ex.time_s / max(ex.evaluations, 1),
+        "peer_s_per_evaluation": fd.time_s / max(fd.evaluations, 1),
+        "trials": ds.num_trials,
+        "samples_per_trial": int(ds.trial_lengths()[0]),
+        "rel_error": err(ex),
+        "peer_rel_error": err(fd),
+        "load_average": list(os.getloadavg()),
     }
     row["note"] = (f"LM iterations {ex.iterations} (exact) vs {fd.iterations} ({scheme}, h={step:g}) to cost "
-                                  f"{target:.6g}; CPU {ex.cpu_s:.2f} s vs {fd.cpu_s:.2f} s")
+                   f"{target:.6g}; CPU {ex.cpu_s:.2f} s vs {fd.cpu_s:.2f} s")
     return row
 
 
@@ -205,12 +210,15 @@ def main(argv=None) -> int:
     p.add_argument("--full", action="store_true", help="protocol data instead of the quick trials")
     p.add_argument("--recalibrate", action="store_true", help="run the recalibration workflow demo")
     p.add_argument("--workdir", default=None)
+    p.add_argument("--central", default="1e-2,3e-3,1e-3", help="central-difference steps (comma list)")
+    p.add_argument("--forward", default="1e-2,3e-3,1e-3,3e-4", help="forward-difference steps (comma list)")
     args = p.parse_args(argv)
     if args.recalibrate:
         res = recalibration_demo(args.workdir)
         print(json.dumps({k: res[k] for k in ("before", "after", "overrides", "fit_trials", "workflow_s", "workdir")}, indent=1))
         return 0
-    for row in run(quick=not args.full):
+    steps = lambda v: tuple(float(x) for x in v.split(",") if x)
+    for row in run(quick=not args.full, central_steps=steps(args.central), forward_steps=steps(args.forward)):
         print(json.dumps(row, indent=1))
     return 0
 

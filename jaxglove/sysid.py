@@ -700,7 +700,12 @@ def solve(
     return r, np.where(np.isfinite(r).all(axis=1), 0.5 * np.sum(np.where(np.isfinite(r), r, 0.0) ** 2, axis=1), np.inf)
 
   lazy = residual_fn is not None and jacobian_fn is not None and method != "adam"
-  r, jac, cost = evaluate(z)
+  if lazy:
+    r, cost = residuals(z)
+    jac = np.asarray(jacobian_fn(z.astype(np.float32), r.astype(np.float32)), np.float64)
+    cost = np.where(np.isfinite(jac).all(axis=(1, 2)), cost, np.inf)
+  else:
+    r, jac, cost = evaluate(z)
   evals = jacs = 1
   lam = np.full(k, lam0)
   nu = np.full(k, 2.0)
