@@ -15,13 +15,12 @@ single CPU device one member at a time, unrolled in the one program), reported a
 
 from __future__ import annotations
 
-import os
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.common import jax_sync, paired_median, row
+from benchmarks.train import knob_overrides
 
 BATCH = 32
 WINDOW = 40
@@ -42,11 +41,9 @@ def _setup(n_members: int, hidden: int, steps: int):
                            with_stiffness=False)
     ends = windows.window_ends(ds.offsets, np.arange(n_trials), WINDOW)[:n_win]
     nz = windows.Normalizer.fit(ds.x, ds.y)
-    # JAXGLOVE_BENCH_UNROLL=k, JAXGLOVE_BENCH_SCHEDULE=wavefront: both sides so (as in the train suite).
-    over = {"unroll": int(os.environ["JAXGLOVE_BENCH_UNROLL"])} if os.environ.get("JAXGLOVE_BENCH_UNROLL") else {}
-    if os.environ.get("JAXGLOVE_BENCH_SCHEDULE"):
-        over["schedule"] = os.environ["JAXGLOVE_BENCH_SCHEDULE"]
-    model = get_model("lstm", hidden_size=hidden, num_layers=2, window=WINDOW, num_features=ds.x.shape[1], **over)
+    # Both sides with the environment's speed knobs (as in the train suite).
+    model = get_model("lstm", hidden_size=hidden, num_layers=2, window=WINDOW, num_features=ds.x.shape[1],
+                      **knob_overrides("lstm"))
     seeds = np.arange(n_members, dtype=np.int32)
     lrs = np.asarray([1e-3, 3e-3][: max(1, min(2, n_members))] * n_members, np.float32)[:n_members]
     return ds, ends, nz, model, seeds, lrs, Hyper, Norm, init_key, make_epoch_fn, optimizer

@@ -185,18 +185,28 @@ def epoch_data(model: Any, seed: int = 0, synthetic: bool = False) -> tuple[np.n
 # ---------------------------------------------------------------------------------------------- suite
 
 
-def _models(names: tuple[str, ...]) -> list[Any]:
-    from jaxglove.nn import get_model, model_config_class
+def knob_overrides(name: str) -> dict:
+    """Speed knobs from the environment for model ``name`` (the train, infer and sweep suites).
 
-    # Sweep knobs for the GPU: JAXGLOVE_BENCH_UNROLL=k times every model with lax.scan unroll k,
-    # JAXGLOVE_BENCH_SCHEDULE=wavefront the models with a stacked-LSTM `schedule` with that one.
+    ``JAXGLOVE_BENCH_UNROLL=k``: ``lax.scan`` unroll k for every model; ``JAXGLOVE_BENCH_SCHEDULE=s``:
+    stacked-LSTM schedule s for the models whose config has a ``schedule``.
+    """
+    from jaxglove.nn import model_config_class
+
     over = {"unroll": int(os.environ["JAXGLOVE_BENCH_UNROLL"])} if os.environ.get("JAXGLOVE_BENCH_UNROLL") else {}
     schedule = os.environ.get("JAXGLOVE_BENCH_SCHEDULE")
+    if schedule and "schedule" in model_config_class(name).__dataclass_fields__:
+        over["schedule"] = schedule
+    return over
+
+
+def _models(names: tuple[str, ...]) -> list[Any]:
+    from jaxglove.nn import get_model
+
     out = []
     for name in names:
         try:
-            has = "schedule" in model_config_class(name).__dataclass_fields__
-            out.append(get_model(name, **over, **({"schedule": schedule} if schedule and has else {})))
+            out.append(get_model(name, **knob_overrides(name)))
         except Exception as e:  # noqa: BLE001 - a model not written yet is skipped, not a crash
             print(f"[train] skipping {name}: {type(e).__name__}: {e}", file=sys.stderr)
     return out

@@ -210,10 +210,8 @@ def hold_trials(variant: str, plant_params, n: int, seed: int, duration_s: float
     th = jnp.asarray((0.0, 0.0) if variant == "sata" else BT_THETA, jnp.float32)
     pid = case_pid(variant, plant_params, th, preload)
     if run is None:
-        nf = len(INPUTS[variant])
-        ident = _Identity(np.zeros(nf, np.float32), np.ones(nf, np.float32), np.zeros(1, np.float32),
-                          np.ones(1, np.float32))
-        spec, est_params, feedback = LoopSpec(variant, _zero_estimate, ident, 1, pid=pid), (), "true"
+        spec = LoopSpec(variant, _zero_estimate, _identity_normalizer(len(INPUTS[variant])), 1, pid=pid)
+        est_params, feedback = (), "true"
     else:
         spec = LoopSpec(variant, run.model.predict, run.normalizer, run.window, pid=pid)
         est_params, feedback = run.params, "estimate"
@@ -231,11 +229,13 @@ def hold_trials(variant: str, plant_params, n: int, seed: int, duration_s: float
     return np.stack(xs), np.stack(fs)
 
 
-class _Identity(NamedTuple):
-    x_mean: Any
-    x_std: Any
-    y_mean: Any
-    y_std: Any
+@functools.cache
+def _identity_normalizer(num_inputs: int):
+    # One object per size: the compiled loops are cached by the normaliser's identity (`_loop_fn`).
+    from jaxglove.data.windows import Normalizer
+
+    return Normalizer(np.zeros(num_inputs, np.float32), np.ones(num_inputs, np.float32), np.zeros(1, np.float32),
+                      np.ones(1, np.float32))
 
 
 def _zero_estimate(params, x):

@@ -526,28 +526,27 @@ def residual_and_fd_jacobian(problem: Problem, z: jax.Array, step: float = 1e-2,
   step points away from the nearer bound: here the coordinates are unbounded). These are the peers
   of the benchmark: what a black-box simulator offers.
   """
-  n = z.shape[0]
-  if scheme == "forward":
-    hs = step * jnp.maximum(1.0, jnp.abs(z))
-    rs = jax.vmap(lambda p: residual(problem, p))(jnp.concatenate([z[None], z[None] + jnp.diag(hs)], 0))
-    return rs[0], ((rs[1:] - rs[0]) / hs[:, None]).T
-  eye = jnp.eye(n, dtype=z.dtype) * step
-  pts = jnp.concatenate([z[None], z[None] + eye, z[None] - eye], 0)
-  rs = jax.vmap(lambda p: residual(problem, p))(pts)
-  return rs[0], ((rs[1:n + 1] - rs[n + 1:]) / (2 * step)).T
+  pts, combine = _fd_points(z, step, scheme)
+  rs = jax.vmap(lambda p: residual(problem, p))(jnp.concatenate([z[None], pts], 0))
+  return rs[0], combine(rs[1:], rs[0])
 
 
 def fd_jacobian(problem: Problem, z: jax.Array, r: jax.Array, step: float = 1e-2, scheme: str = "central"
                 ) -> jax.Array:
   """The finite-difference ``J [m, n]`` of `residual_and_fd_jacobian` given ``r = r(z)``: n or 2n residuals."""
+  pts, combine = _fd_points(z, step, scheme)
+  return combine(jax.vmap(lambda p: residual(problem, p))(pts), r)
+
+
+def _fd_points(z: jax.Array, step, scheme: str) -> tuple[jax.Array, Callable]:
+  """The perturbed points of a difference scheme and ``combine(r at them, r(z)) -> J [m, n]``."""
   n = z.shape[0]
   if scheme == "forward":
     hs = step * jnp.maximum(1.0, jnp.abs(z))
-    rs = jax.vmap(lambda p: residual(problem, p))(z[None] + jnp.diag(hs))
-    return ((rs - r) / hs[:, None]).T
+    return z[None] + jnp.diag(hs), lambda rs, r: ((rs - r) / hs[:, None]).T
   eye = jnp.eye(n, dtype=z.dtype) * step
-  rs = jax.vmap(lambda p: residual(problem, p))(jnp.concatenate([z[None] + eye, z[None] - eye], 0))
-  return ((rs[:n] - rs[n:]) / (2 * step)).T
+  return (jnp.concatenate([z[None] + eye, z[None] - eye], 0),
+          lambda rs, r: ((rs[:n] - rs[n:]) / (2 * step)).T)
 
 
 #: Jacobians of `fit`: exact forward mode, central or forward (MuJoCo's) differences.
