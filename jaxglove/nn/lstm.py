@@ -134,23 +134,27 @@ def _gate_scale(hidden: int, dtype: Any) -> tuple[Array, Array]:
     return s, jnp.where(s == 1, 0.0, 0.5).astype(dtype)
 
 
+def _gates(z: Array, c_prev: Array, s: Array, off: Array, tangent_terms: bool):
+    """``((h, c), out)`` of one step from the pre-activations ``z [.., 4H]``; ``out`` as `_recurrence_scan`."""
+    a = jnp.tanh(z * s) * s + off
+    i, f, g, o = jnp.split(a, 4, -1)
+    c = f * c_prev + i * g
+    tc = jnp.tanh(c)
+    h = o * tc
+    if not tangent_terms:
+        return (h, c), h
+    # d[i f g o] -> dc, dh of this step: dc = f dc_prev + sum_k (dz * kd)_k (k = i, f, g), dh = amp dc + (dz * kd)_o.
+    kd = jnp.concatenate([g, c_prev, i, tc], -1) * (s * s - (a - off) ** 2)
+    return (h, c), (h, kd, f, o * (1 - tc * tc))
+
+
 def _recurrence_scan(w_hh: Array, zx: Array, h0: Array, c0: Array, unroll: int | bool, tangent_terms: bool):
-    hidden = w_hh.shape[1]
-    s, off = _gate_scale(hidden, zx.dtype)
+    s, off = _gate_scale(w_hh.shape[1], zx.dtype)
     w_hh_t = w_hh.T
 
     def step(carry, z):
         h_prev, c_prev = carry
-        a = jnp.tanh((z + h_prev @ w_hh_t) * s) * s + off
-        i, f, g, o = jnp.split(a, 4, -1)
-        c = f * c_prev + i * g
-        tc = jnp.tanh(c)
-        h = o * tc
-        if not tangent_terms:
-            return (h, c), h
-        # d[i f g o] -> dc, dh of this step: dc = f dc_prev + sum_k (dz * kd)_k (k = i, f, g), dh = amp dc + (dz * kd)_o.
-        kd = jnp.concatenate([g, c_prev, i, tc], -1) * (s * s - (a - off) ** 2)
-        return (h, c), (h, kd, f, o * (1 - tc * tc))
+        return _gates(z + h_prev @ w_hh_t, c_prev, s, off, tangent_terms)
 
     return jax.lax.scan(step, (h0, c0), zx, unroll=unroll)
 
@@ -187,6 +191,39 @@ def _recurrence_jvp(unroll, primals, tangents):
     return (hs, c_last), (dhs, dc_last)
 
 
+@functools.partial(jax.custom_jvp, nondiff_argnums=(5,))
+def _recurrence_in(w: Array, us: Array, bias: Array, h0: Array, c0: Array, unroll: int | bool) -> tuple[Array, Array]:
+    """`_recurrence` with the input projection inside the step: ``z_t = W [h_{t-1}, u_t] + bias_t``.
+
+    ``w [4H, H + K]`` (the recurrent columns first), ``us [T, K]``, ``bias [T, 4H]``. The forward pass
+    never forms the ``[T, 4H]`` pre-activations: under ``vmap`` at a large batch the step is
+    memory-bound, and reading them back each step (and building them in time-major order) costs
+    more than the ``K`` extra columns of the step's matmul. Derivatives go through `_recurrence`'s
+    JVP with ``zx = us W_u^T + bias``, as hoisted.
+    """
+    hidden = h0.shape[-1]
+    s, off = _gate_scale(hidden, us.dtype)
+    w_t = w.T
+
+    def step(carry, inp):
+        h_prev, c_prev = carry
+        u, b = inp
+        return _gates(jnp.concatenate([h_prev, u], -1) @ w_t + b, c_prev, s, off, False)
+
+    (_, c_last), hs = jax.lax.scan(step, (h0, c0), (us, bias), unroll=unroll)
+    return hs, c_last
+
+
+@_recurrence_in.defjvp
+def _recurrence_in_jvp(unroll, primals, tangents):
+    w, us, bias, h0, c0 = primals
+    dw, dus, dbias, dh0, dc0 = tangents
+    n = h0.shape[-1]
+    zx = us @ w[:, n:].T + bias
+    dzx = dus @ w[:, n:].T + us @ dw[:, n:].T + dbias
+    return _recurrence_jvp(unroll, (w[:, :n], zx, h0, c0), (dw[:, :n], dzx, dh0, dc0))
+
+
 def lstm_layer(
     params: LSTMLayer, xs: Float[Array, "t f"], state: LSTMState | None = None, unroll: int | bool = 1
 ) -> tuple[Float[Array, "t h"], LSTMState]:
@@ -219,10 +256,10 @@ def append_constant(xs: Float[Array, "t f"], e: Float[Array, " e"]) -> Float[Arr
     return jnp.concatenate([xs, jnp.broadcast_to(e, (xs.shape[0],) + e.shape)], axis=-1)
 
 
-def wavefront_system(
+def wavefront_inputs(
     params: tuple[LSTMLayer, ...], xs: Array, extra: Array | None
-) -> tuple[Float[Array, "4lh lh"], Float[Array, "t+l-1 4lh"]]:
-    """The recurrent weights and input pre-activations of `wavefront_lstm`'s recurrence.
+) -> tuple[Float[Array, "4lh lh+k"], Float[Array, "t+l-1 k"], Float[Array, "t+l-1 4lh"]]:
+    """The weights, step inputs and biases of `wavefront_lstm`'s recurrence.
 
     Args:
       params: one `LSTMLayer` (or a layer with the same four weights, `jaxglove.nn.BTLSTMLayer`) per layer.
@@ -230,32 +267,48 @@ def wavefront_system(
       extra: constant features ``[E]`` appended to every layer's input, or None.
 
     Returns:
-      ``(W [4 L H, L H], zx [T + L - 1, 4 L H])``, both with the gates laid out ``[4, L, H]`` (gate,
-      layer, unit) and the state ``[L, H]``; ``zx`` includes both biases.
+      ``(W [4 L H, L H + K], us [T + L - 1, K], bias [T + L - 1, 4 L H])`` with ``K = F + E``, the gates
+      laid out ``[4, L, H]`` (gate, layer, unit) and the state ``[L, H]``: ``z_tau = W [h_{tau-1},
+      u_tau] + bias_tau``; ``us`` is ``[x_tau, e]`` with ``x_tau = 0`` after ``T``, ``bias`` includes
+      both biases and the closed input gates.
     """
     n, t, h = len(params), xs.shape[0], params[0].w_hh.shape[1]
-    first = params[0]
-    x0 = xs if extra is None else append_constant(xs, extra)
-    zs = [jnp.pad(x0 @ first.w_ih.T + (first.b_ih + first.b_hh), ((0, n - 1), (0, 0)))]
+    us = jnp.pad(xs, ((0, n - 1), (0, 0)))
+    us = us if extra is None else append_constant(us, extra)
+    k = us.shape[1]
     step = jnp.arange(t + n - 1)[:, None]
     is_input_gate = jnp.arange(4 * h) < h
-    for l, layer in enumerate(params[1:], 1):
-        z = layer.b_ih + layer.b_hh
-        if extra is not None:
-            z = z + layer.w_ih[:, h:] @ extra
-        # tanh(z / 2) is exactly -1 there: i = 0 exactly, so (h, c) stay exactly 0 and so do their tangents.
-        closed = jnp.asarray(jnp.finfo(z.dtype).min / 4, z.dtype)
-        zs.append(jnp.where((step < l) & is_input_gate, closed, z))
-    zx = jnp.stack([z.reshape(t + n - 1, 4, h) for z in zs], 2).reshape(t + n - 1, 4 * n * h)
-    zero = jnp.zeros((4, h, h), zx.dtype)
-    rows = []
+    zero = jnp.zeros((4, h, h), xs.dtype)
+    rows, w_u, bias = [], [], []
     for l, layer in enumerate(params):
         blocks = [zero] * n
         blocks[l] = layer.w_hh.reshape(4, h, h)
-        if l:
+        b = jnp.broadcast_to(layer.b_ih + layer.b_hh, (t + n - 1, 4 * h))
+        if l == 0:
+            u = layer.w_ih
+        else:
             blocks[l - 1] = layer.w_ih[:, :h].reshape(4, h, h)
+            u = jnp.zeros((4 * h, k), xs.dtype).at[:, xs.shape[1]:].set(layer.w_ih[:, h:])
+            # tanh(z / 2) is exactly -1 there: i = 0 exactly, so (h, c) stay exactly 0 and so do their tangents.
+            closed = jnp.asarray(jnp.finfo(b.dtype).min / 4, b.dtype)
+            b = jnp.where((step < l) & is_input_gate, closed, b)
         rows.append(jnp.concatenate(blocks, -1))
-    return jnp.stack(rows, 1).reshape(4 * n * h, n * h), zx
+        w_u.append(u.reshape(4, h, k))
+        bias.append(b.reshape(t + n - 1, 4, h))
+    w = jnp.concatenate([jnp.stack(rows, 1).reshape(4 * n * h, n * h), jnp.stack(w_u, 1).reshape(4 * n * h, k)], 1)
+    return w, us, jnp.stack(bias, 2).reshape(t + n - 1, 4 * n * h)
+
+
+def wavefront_system(
+    params: tuple[LSTMLayer, ...], xs: Array, extra: Array | None
+) -> tuple[Float[Array, "4lh lh"], Float[Array, "t+l-1 4lh"]]:
+    """`wavefront_inputs` with the input projection hoisted: ``(W [4 L H, L H], zx [T + L - 1, 4 L H])``.
+
+    ``z_tau = W h_{tau-1} + zx_tau``, the form of `_recurrence` (and of `jaxglove.nn.bt`'s recurrence).
+    """
+    w, us, bias = wavefront_inputs(params, xs, extra)
+    nh = len(params) * params[0].w_hh.shape[1]
+    return w[:, :nh], us @ w[:, nh:].T + bias
 
 
 def wavefront_lstm(
@@ -281,6 +334,8 @@ def wavefront_lstm(
 
     The sequential depth is ``T + L - 1`` steps instead of ``L T`` (launch-bound on a GPU), for
     ``L^2`` instead of ``2 L - 1`` ``[H, 4H]`` blocks of recurrent matmul per step (the zero blocks).
+    The forward pass computes ``zx_tau`` inside each step's matmul (`wavefront_inputs`): at a large
+    batch the step is memory-bound and a stored ``zx`` is read back every step.
 
     Args:
       params: one `LSTMLayer` per layer; layer 1 reads ``F + E``, the others ``H + E``.
@@ -294,9 +349,9 @@ def wavefront_lstm(
       one after another (``stacked_lstm(..., schedule="layers")``) up to round-off.
     """
     n, t, h = len(params), xs.shape[0], params[0].w_hh.shape[1]
-    w, zx = wavefront_system(params, xs, extra)
-    zero = jnp.zeros((n * h,), zx.dtype)
-    hs, _ = _recurrence(w, zx, zero, zero, unroll)
+    w, us, bias = wavefront_inputs(params, xs, extra)
+    zero = jnp.zeros((n * h,), xs.dtype)
+    hs, _ = _recurrence_in(w, us, bias, zero, zero, unroll)
     return jnp.stack([hs[l : l + t, l * h : (l + 1) * h] for l in range(n)])
 
 
