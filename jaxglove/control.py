@@ -189,11 +189,16 @@ def grasp_commands(variant: str, n: int, seed: int, rate_hz: float, duration_s: 
 
 def hold_trials(variant: str, plant_params, n: int, seed: int, duration_s: float,
                 targets: tuple[float, float] = (2.0, 7.0), preload: tuple[float, float] = (0.0, 0.0),
-                gains=None, run: "ForceRun | None" = None) -> tuple[np.ndarray, np.ndarray]:
+                gains=None, run: "ForceRun | None" = None, dither: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Closed-loop trials for training: the PID holds a random target for ``duration_s - 1`` s, then
     releases; the feedback is the plant's true force (``run=None``) or ``run``'s estimate.
 
-    Without ``run`` the estimator is not in these loops (a zero stand-in). With ``run`` (a trained
+    Without ``run`` the estimator is not in these loops (a zero stand-in). With ``dither`` > 0 the
+    flexion command carries white noise of a standard deviation drawn per trial from
+    ``[0, dither]`` m (`closed_loop`): small command reversals like those that the estimate's noise
+    makes in the deployed loop, which move the sheath friction from the pulling branch into its
+    stick band while the force is held (the capstan ratio, and so the load cell's tension at a
+    given force, drifts). With ``run`` (a trained
     estimator, `load_force_run`) the loop is the deployed one, so the trials cover the states that
     the estimator's own errors drive the loop into (data aggregation, Ross et al., AISTATS 2011); the
     labels are still the force sensor's. The channels are the loop's own (`channels`). Gains are
@@ -222,8 +227,9 @@ def hold_trials(variant: str, plant_params, n: int, seed: int, duration_s: float
     for i in range(n):
         tgt = step_target(float(rng.uniform(*targets)), duration_s, rate, hold_s=duration_s - 1.0, preload=preload)
         scale = rng.uniform(0.6, 1.4)
+        sd = rng.uniform(0.0, dither) if dither > 0 else 0.0
         out = fn(plant_params, est_params, _as_gains(tuple(scale * g for g in gains)), tgt, th,
-                 jax.random.key(seed * 7919 + i), feedback)
+                 jax.random.key(seed * 7919 + i), feedback, sd)
         xs.append(np.asarray(out["channels"]))
         fs.append(np.asarray(out["force"]))
     return np.stack(xs), np.stack(fs)
@@ -246,7 +252,8 @@ def training_dataset(variant: str = "sata", objects_: Sequence[str] | None = Non
                      test_per_object: int = 1, duration_s: float = 6.0, seed: int = 0, progress: bool = False,
                      holds_per_object: int = 0, hold_targets: tuple[float, float] = (2.0, 7.0),
                      hold_preload: tuple[float, float] = (0.0, 0.0), hold_gains=None,
-                     hold_runs: Sequence["ForceRun"] = ()):
+                     hold_runs: Sequence["ForceRun"] = (), dither_holds_per_object: int = 0,
+                     hold_dither: float = 1e-4):
     """A dataset of random grasps on the glove plant whose inputs are `channels` (for control runs).
 
     Its channels are computed by the same function as the closed loop's, so an estimator trained on it
@@ -272,6 +279,11 @@ def training_dataset(variant: str = "sata", objects_: Sequence[str] | None = Non
       hold_runs: trained estimators (`load_force_run`); for each, another ``holds_per_object``
         trials per object with its estimate as the feedback (`hold_trials` with ``run``), so that
         the next estimator also learns the states a deployed estimator drives the loop into.
+      dither_holds_per_object: further true-feedback hold trials per object whose flexion command
+        carries white noise of up to ``hold_dither`` m (`hold_trials` with ``dither``): the small
+        command reversals of a deployed loop move the sheath friction into its stick band at the
+        held force, where an estimator that only knows the pulling branch under-reads the force.
+      hold_dither: the largest dither standard deviation (m; per trial uniform in ``[0, hold_dither]``).
 
     Returns:
       A `jaxglove.data.Dataset` of protocol ``variant``.
@@ -308,16 +320,20 @@ def training_dataset(variant: str = "sata", objects_: Sequence[str] | None = Non
             ys.append(np.stack(target, -1))
             trials.append(Trial(obj, "train" if i < train_per_object else "test",
                                 {"stiffness": k, "command_max": float(cmd[i, :, 0].max())}))
-        for r, run in enumerate([None, *hold_runs] if holds_per_object else []):
-            hx, hf = hold_trials(variant, params, holds_per_object, seed * 1000 + j + 101 * r, duration_s,
-                                 hold_targets, hold_preload, hold_gains, run)
-            for i in range(holds_per_object):
+        loops = [(holds_per_object, run, 0.0, 101 * r) for r, run in enumerate([None, *hold_runs] if holds_per_object else [])]
+        loops += [(dither_holds_per_object, None, hold_dither, 50)] if dither_holds_per_object else []
+        for r, (count, run, dither, offset) in enumerate(loops):
+            hx, hf = hold_trials(variant, params, count, seed * 1000 + j + offset, duration_s,
+                                 hold_targets, hold_preload, hold_gains, run, dither)
+            for i in range(count):
                 target = [hf[i]] if variant == "bt" else [hf[i], np.full_like(hf[i], k)]
                 xs.append(hx[i])
                 ys.append(np.stack(target, -1))
-                trials.append(Trial(obj, "train", {"stiffness": k, "closed_loop": True, "estimator_loop": r}))
+                trials.append(Trial(obj, "train", {"stiffness": k, "closed_loop": True, "estimator_loop": r,
+                                                   "dither": dither}))
         if progress:
-            print(f"[training_dataset] {variant} {obj}: {n} + {holds_per_object} x {1 + len(hold_runs)} trials",
+            print(f"[training_dataset] {variant} {obj}: {n} + {holds_per_object} x {1 + len(hold_runs)} + "
+                  f"{dither_holds_per_object} trials",
                   flush=True)
     lengths = [a.shape[0] for a in xs]
     offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
@@ -364,6 +380,8 @@ class PIDConfig:
       u_min, u_max: command limits (m of flexion wire).
       rate_limit: maximum command change (m/s).
       deriv_tau: time constant of the first-order filter of the measurement for the D term (s).
+      deadband: error deadband (N): the P and I terms act on ``e - clip(e, -deadband, deadband)``, so
+        the command rests while the fed-back force is within ``deadband`` of the target.
     """
 
     u0: float = 0.0
@@ -371,14 +389,20 @@ class PIDConfig:
     u_max: float = 0.12
     rate_limit: float = 0.3
     deriv_tau: float = 0.03
+    deadband: float = 0.0
 
 
 #: Hand-tuned gains per glove variant (tuned on true-force feedback, object O2 / S3).
 HAND_GAINS = {"sata": (0.004, 0.04, 0.0), "bt": (0.002, 0.03, 0.0)}
 #: Command limits per variant (m): SATA up to 12 cm of flexion wire at up to 0.3 m/s; BT linear
 #: actuators up to 8 cm at their own speed limit (0.02 m/s: a faster command only runs ahead of the
-#: non-backdrivable actuator and overshoots).
-PID_CONFIGS = {"sata": PIDConfig(u_max=0.12, rate_limit=0.3), "bt": PIDConfig(u_max=0.08, rate_limit=0.02)}
+#: non-backdrivable actuator and overshoots). SATA's 0.05 N deadband is twice the standard deviation
+#: of the estimate over a settled hold (0.026 N): without it the estimate's noise (times K_p) makes
+#: the command reverse every few samples, which moves the sheath friction from the pulling branch
+#: into its stick band; there the load cell reads up to exp(-mu theta) less tension at the same
+#: fingertip force and the estimators under-read the force (docs/control.md, set F).
+PID_CONFIGS = {"sata": PIDConfig(u_max=0.12, rate_limit=0.3, deadband=0.05),
+               "bt": PIDConfig(u_max=0.08, rate_limit=0.02)}
 
 
 class PIDState(NamedTuple):
@@ -403,7 +427,10 @@ def pid_step(gains: PIDGains, cfg: PIDConfig, state: PIDState, target: jax.Array
     ``rate_limit`` m/s; ``e = F* - y`` (N); ``y_f`` is the measurement through a first-order filter of
     time constant ``deriv_tau`` (derivative on measurement: no kick when the target steps). Anti-windup
     by conditional integration: the integral is held while the command is limited (by the range or
-    by the rate limit) and the error would drive it further out.
+    by the rate limit) and the error would drive it further out. With a ``deadband`` the P and I
+    terms act on ``e - clip(e, -deadband, deadband)``: within the band the command rests, so the
+    estimate's noise does not make the small command reversals that walk the sheath friction off
+    the pulling branch (see `PID_CONFIGS`).
 
     Args:
       gains: `PIDGains`.
@@ -418,9 +445,10 @@ def pid_step(gains: PIDGains, cfg: PIDConfig, state: PIDState, target: jax.Array
 
     References:
       Astrom and Hagglund, Advanced PID Control, ISA 2006 (derivative on measurement, conditional
-      integration); SATA-LSTM paper IV.G and BT-LSTM paper IV.G (PID force control).
+      integration, deadband); SATA-LSTM paper IV.G and BT-LSTM paper IV.G (PID force control).
     """
     e = target - measurement
+    e = e - jnp.clip(e, -cfg.deadband, cfg.deadband)
     a = dt / (cfg.deriv_tau + dt)
     y_f = state.measure + a * (measurement - state.measure)
     d = -(y_f - state.measure) / dt
@@ -476,7 +504,7 @@ FEEDBACKS = ("estimate", "true", "sensor")
 
 
 def closed_loop(spec: LoopSpec, plant_params, est_params, gains: PIDGains, target: jax.Array, theta: jax.Array,
-                key: jax.Array, feedback: jax.Array | None = None) -> dict[str, jax.Array]:
+                key: jax.Array, feedback: jax.Array | None = None, dither: jax.Array = 0.0) -> dict[str, jax.Array]:
     """Runs the force-control loop for ``S`` samples; one ``lax.scan`` (jit it, `make_closed_loop`).
 
     Per sample: `jaxglove.plant.glove.sample_step` with the held command, `channels` of the readings,
@@ -493,6 +521,9 @@ def closed_loop(spec: LoopSpec, plant_params, est_params, gains: PIDGains, targe
       key: sensor noise.
       feedback: traced index into `FEEDBACKS` overriding ``spec.feedback`` (one compiled loop for
         every feedback).
+      dither: standard deviation (m) of white noise added to the flexion command while the target is
+        positive (within the command limits; the PID keeps its own command): training trials
+        (`hold_trials`), 0 in the experiments.
 
     Returns:
       ``[S]`` arrays: ``time`` (s, end of each sample), ``target``, ``force_true``, ``force``
@@ -534,7 +565,9 @@ def closed_loop(spec: LoopSpec, plant_params, est_params, gains: PIDGains, targe
         new, u = pid_step(gains, spec.pid, pid, f_star, fb, dt)
         u = jnp.where(grasp, u, jnp.maximum(pid.command - spec.pid.rate_limit * dt, spec.pid.u_min))
         pid = new._replace(command=u, integral=jnp.where(grasp, new.integral, 0.0))
-        new_cmd = jnp.stack([u, -ratio * u])
+        noise = jnp.where(grasp, dither * jax.random.normal(jax.random.fold_in(key_k, 1)), 0.0)
+        u_applied = jnp.clip(u + noise, spec.pid.u_min, spec.pid.u_max)
+        new_cmd = jnp.stack([u_applied, -ratio * u_applied])
         enc = sig["encoder"] if spec.variant == "sata" else sig["position"]
         out = dict(target=f_star, force_true=sig["force_true"], force=sig["force"], estimate=est, feedback=fb,
                    command=cmd[0], encoder=enc, flex_tension=sig["flex_tension"], channels=x)
@@ -548,14 +581,15 @@ def closed_loop(spec: LoopSpec, plant_params, est_params, gains: PIDGains, targe
 
 def make_closed_loop(spec: LoopSpec) -> Callable:
     """``jax.jit`` of `closed_loop` for one `LoopSpec`:
-    ``fn(plant_params, est_params, gains, target [S], theta [2], key, feedback=index) -> dict``; the
-    feedback (an index into `FEEDBACKS`, default ``spec.feedback``) is traced, so one compilation
-    serves estimated, true and sensor feedback."""
-    jitted = jax.jit(lambda pp, ep, g, tgt, th, k, fb: closed_loop(spec, pp, ep, g, tgt, th, k, fb))
+    ``fn(plant_params, est_params, gains, target [S], theta [2], key, feedback=index, dither=0.0) -> dict``;
+    the feedback (an index into `FEEDBACKS`, default ``spec.feedback``) and the dither are traced, so
+    one compilation serves estimated, true and sensor feedback."""
+    jitted = jax.jit(lambda pp, ep, g, tgt, th, k, fb, dz: closed_loop(spec, pp, ep, g, tgt, th, k, fb, dz))
 
-    def fn(pp, ep, g, tgt, th, k, feedback=None):
+    def fn(pp, ep, g, tgt, th, k, feedback=None, dither=0.0):
         idx = FEEDBACKS.index(spec.feedback) if feedback is None else feedback
-        return jitted(pp, ep, g, tgt, th, k, jnp.int32(FEEDBACKS.index(idx) if isinstance(idx, str) else idx))
+        return jitted(pp, ep, g, tgt, th, k, jnp.int32(FEEDBACKS.index(idx) if isinstance(idx, str) else idx),
+                      jnp.float32(dither))
 
     return fn
 
@@ -848,7 +882,7 @@ def load_force_run(run_dir) -> ForceRun:
 
 def force_control(run: ForceRun, obj: str, target: float, hold_s: float, total_s: float | None = None,
                   gains=None, seed: int = 0, feedbacks: Sequence[str] = ("estimate", "true"),
-                  theta=None, preload: tuple[float, float] = (0.0, 0.0)) -> dict:
+                  theta=None, preload: tuple[float, float] = (0.0, 0.0), deadband: float | None = None) -> dict:
     """Runs one force-control case with each feedback; returns metrics and the traces.
 
     Args:
@@ -862,6 +896,7 @@ def force_control(run: ForceRun, obj: str, target: float, hold_s: float, total_s
       feedbacks: loops to run (``estimate``, ``true``, ``sensor``).
       theta: ``[2]`` sheath bending (rad); default 0 (SATA) or `BT_THETA`.
       preload: ``(F_0 N, t_0 s)`` approach before the step (`case_setup`; default none).
+      deadband: the PID's error deadband (N; default the variant's `PID_CONFIGS`).
 
     Returns:
       ``{"metrics": {feedback: control_metrics}, "traces": {feedback: {name: [S] numpy}}, ...}``.
@@ -871,10 +906,11 @@ def force_control(run: ForceRun, obj: str, target: float, hold_s: float, total_s
     variant = run.variant
     gains = HAND_GAINS[variant] if gains is None else tuple(gains)
     pp, tgt, th, pid = case_setup(variant, obj, target, hold_s, total_s, preload, theta)
+    pid = pid if deadband is None else dataclasses.replace(pid, deadband=float(deadband))
     rate = DEFAULT_RATE_HZ[variant]
     res = {"variant": variant, "object": obj, "target": target, "hold_s": hold_s,
            "total_s": float(tgt.shape[0] / rate) - preload[1], "rate_hz": rate,
-           "preload": {"force": preload[0], "time_s": preload[1]}, "command_offset_m": pid.u0,
+           "preload": {"force": preload[0], "time_s": preload[1]}, "command_offset_m": pid.u0, "deadband_n": pid.deadband,
            "gains": gains_dict(gains), "theta": [float(v) for v in th], "metrics": {}, "traces": {}}
     spec = LoopSpec(variant, run.model.predict, run.normalizer, run.window, pid=pid)
     fn = _loop_fn(spec)

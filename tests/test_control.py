@@ -92,6 +92,22 @@ def test_pid_limits_and_anti_windup():
     assert float(u2) == pytest.approx(0.1 * 0.01, rel=1e-5)
 
 
+def test_pid_deadband_rests_inside_and_subtracts_outside():
+    # P and I act on e - clip(e, -db, db): inside the band nothing moves; outside, one step from rest
+    # is the closed form u = kp (e - db) + ki (e - db) dt.
+    cfg = control.PIDConfig(u_min=-1.0, u_max=1.0, rate_limit=100.0, deadband=0.1)
+    g = control.PIDGains(jnp.float32(0.01), jnp.float32(0.1), jnp.float32(0.0))
+    st0 = control.pid_init(measurement=3.95, command=0.02)._replace(integral=jnp.float32(0.2))
+    for y in (3.95, 4.05, 4.1):
+        st, u = control.pid_step(g, cfg, st0, 4.0, y, 0.01)
+        assert float(st.integral) == pytest.approx(0.2) and float(u) == pytest.approx(0.1 * 0.2, rel=1e-6)
+    for e in (0.5, -0.3):
+        st, u = control.pid_step(g, cfg, control.pid_init(measurement=4.0 - e), 4.0, 4.0 - e, 0.01)
+        e_db = e - np.sign(e) * 0.1
+        assert float(st.integral) == pytest.approx(e_db * 0.01, rel=1e-5)
+        assert float(u) == pytest.approx(0.01 * e_db + 0.1 * e_db * 0.01, rel=1e-5)
+
+
 def test_metrics_of_a_known_trace():
     t = (np.arange(100) + 1) * 0.01
     tgt = np.full(100, 2.0)
@@ -150,7 +166,9 @@ def test_in_loop_estimate_equals_streaming_estimator(loop, o2, run_dir):
 
 def test_gradient_through_the_loop(loop, o2):
     run, spec, _ = loop
-    spec = dataclasses.replace(spec, feedback="true")
+    # Without the deadband: inside it the command does not depend on the gains, a kink that the
+    # finite difference would straddle.
+    spec = dataclasses.replace(spec, feedback="true", pid=dataclasses.replace(spec.pid, deadband=0.0))
     tgt = jnp.asarray(control.step_target(4.0, S / 100.0, 100.0))
 
     def loss(z):
@@ -163,17 +181,11 @@ def test_gradient_through_the_loop(loop, o2):
     # compile is far slower on CPU); checked against a central finite difference.
     z = jnp.log(jnp.asarray(control.HAND_GAINS["sata"][:2] + (1e-4,), jnp.float32))
     v = jnp.asarray([0.0, 1.0, 0.0])
-    val, dval = jax.jit(lambda z: jax.jvp(loss, (z,), (v,)))(z)
+    jvp = jax.jit(lambda z: jax.jvp(loss, (z,), (v,)))
+    val, dval = jvp(z)
     assert np.isfinite(float(val)) and np.isfinite(float(dval)) and abs(float(dval)) > 0
     h = 0.01
-    _, _, fn = loop  # the already compiled loop
-
-    def lf(z):
-        g = jnp.exp(z)
-        out = fn(o2, run.params, control.PIDGains(g[0], g[1], g[2]), tgt, jnp.zeros(2), jax.random.key(0), "true")
-        return control.control_loss(out, settle_s=0.1)
-
-    fd = (float(lf(z + h * v)) - float(lf(z - h * v))) / (2 * h)
+    fd = (float(jvp(z + h * v)[0]) - float(jvp(z - h * v)[0])) / (2 * h)
     # the loop has kinks (command range and rate limits, conditional integration): a first-order
     # agreement, same sign and within a factor of two
     assert np.sign(float(dval)) == np.sign(fd) and 0.5 < float(dval) / fd < 2.0, (float(dval), fd)
@@ -225,8 +237,10 @@ def test_cli_user_errors(run_dir, tmp_path, capsys):
     assert main(["control", "--run", str(run_dir), "--object", "O9"]) == 2
     assert main(["control", "--run", str(run_dir), "--preload", "0.5"]) == 2
     assert main(["control", "--run", str(run_dir), "--preload", "5,1"]) == 2  # pre-load above the 4 N target
+    assert main(["control", "--run", str(run_dir), "--deadband", "-0.1"]) == 2
     err = capsys.readouterr().err
-    assert err.count("jaxglove: error:") == 6 and "O9" in err and "--preload" in err and "pre-load" in err
+    assert err.count("jaxglove: error:") == 7 and "O9" in err and "--preload" in err and "pre-load" in err
+    assert "--deadband" in err
 
 
 def test_hold_trials_hold_the_force_with_the_loop_channels(o2):
@@ -239,6 +253,17 @@ def test_hold_trials_hold_the_force_with_the_loop_channels(o2):
     assert x[0, 0, 5] == 0.0
     assert 2.4 < f[0, 190:200].mean() and f[0, :200].max() < 3.5  # near 3 N before the release at 2 s
     assert abs(f[0, -10:].mean()) < 0.3  # released
+
+
+def test_dithered_hold_trials_reverse_the_command(o2):
+    # hold_trials(dither=...) adds white noise to the flexion command while the target is on (here a
+    # standard deviation of 0.163 mm, seed 2's draw from [0, 0.2 mm]): the drive also opens during
+    # the hold, where the true-force loop alone only closes and settles; dither 0 is the plain trial.
+    plain = control.hold_trials("sata", o2, 1, 2, 3.0, targets=(3.0, 3.0))[0]
+    np.testing.assert_array_equal(control.hold_trials("sata", o2, 1, 2, 3.0, targets=(3.0, 3.0), dither=0.0)[0], plain)
+    dith = control.hold_trials("sata", o2, 1, 2, 3.0, targets=(3.0, 3.0), dither=2e-4)[0]
+    back = [int((x[0, 100:200, 5] < -1e-6).sum()) for x in (plain, dith)]  # samples the drive opens, 1-2 s
+    assert back[0] == 0 and back[1] >= 10, back
 
 
 def test_step_target_with_preload():

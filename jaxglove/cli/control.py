@@ -32,6 +32,9 @@ def add_parser(subparsers) -> None:
                    "timed from the step (default: none for sata, 0.5,2 for bt; '0,0' for none)")
     p.add_argument("--gains", default=None, metavar="KP,KI,KD",
                    help="PID gains in m/N, m/(N s), m s/N (default: the hand-tuned ones)")
+    p.add_argument("--deadband", type=float, default=None, metavar="N",
+                   help="PID error deadband, N: the command rests while the fed-back force is this close to the "
+                   "target (default 0.05 for sata, 0 for bt; 0: off)")
     p.add_argument("--tune", action="store_true",
                    help="also tune the gains by gradient through the closed loop (estimated feedback) and "
                    "report them against the hand-tuned ones")
@@ -97,12 +100,16 @@ def _force(args, variant) -> int:
     preload = case.preload if args.preload is None else _numbers(args.preload, "--preload", "F0,T0")
     if not (target > 0 and hold > 0 and total >= hold):
         raise JaxgloveError("--target and --duration must be > 0 and --total >= --duration")
+    if args.deadband is not None and not args.deadband >= 0:
+        raise JaxgloveError(f"--deadband must be >= 0 N, got {args.deadband:g}")
     hand = _numbers(args.gains, "--gains", "KP,KI,KD") if args.gains else control.HAND_GAINS[variant]
-    res = control.force_control(run, obj, target, hold, total, gains=hand, seed=args.seed, preload=preload)
+    res = control.force_control(run, obj, target, hold, total, gains=hand, seed=args.seed, preload=preload,
+                                deadband=args.deadband)
     out = {k: v for k, v in res.items() if k != "traces"}
     if args.tune:
         tuned, hist = _tune(args, run, obj, target, hold, hand, preload)
-        res_t = control.force_control(run, obj, target, hold, total, gains=tuned, seed=args.seed, preload=preload)
+        res_t = control.force_control(run, obj, target, hold, total, gains=tuned, seed=args.seed, preload=preload,
+                                      deadband=args.deadband)
         out["tuned"] = {"gains": res_t["gains"], "metrics": res_t["metrics"], "loss_history": hist}
     if args.plot:
         control.plot_control(res_t if args.tune else res, args.plot)
