@@ -320,7 +320,8 @@ def training_dataset(variant: str = "sata", objects_: Sequence[str] | None = Non
             ys.append(np.stack(target, -1))
             trials.append(Trial(obj, "train" if i < train_per_object else "test",
                                 {"stiffness": k, "command_max": float(cmd[i, :, 0].max())}))
-        loops = [(holds_per_object, run, 0.0, 101 * r) for r, run in enumerate([None, *hold_runs] if holds_per_object else [])]
+        loops = [(holds_per_object, run, 0.0, 101 * r)
+                 for r, run in enumerate([None, *hold_runs] if holds_per_object else [])]
         loops += [(dither_holds_per_object, None, hold_dither, 50)] if dither_holds_per_object else []
         for r, (count, run, dither, offset) in enumerate(loops):
             hx, hf = hold_trials(variant, params, count, seed * 1000 + j + offset, duration_s,
