@@ -135,24 +135,35 @@ def _gate_scale(hidden: int, dtype: Any) -> tuple[Array, Array]:
 
 
 def _recurrence_scan(w_hh: Array, zx: Array, h0: Array, c0: Array, unroll: int | bool, tangent_terms: bool):
+    """The LSTM recurrence over ``zx [T, 4H]``: ``((h_T, c_T), hs)``, or with ``tangent_terms`` also the
+    terms of `_recurrence_jvp`, ``((h_T, c_T, kd), (hs, f, amp))``. ``kd [T, 4H]`` overwrites ``zx`` step by
+    step (``zx_t`` is dead once read), so XLA needs no zero-filled ``[T, 4H]`` output buffer for it."""
     hidden = w_hh.shape[1]
     s, off = _gate_scale(hidden, zx.dtype)
     w_hh_t = w_hh.T
 
-    def step(carry, z):
-        h_prev, c_prev = carry
+    def cell(h_prev, c_prev, z):
         a = jnp.tanh((z + h_prev @ w_hh_t) * s) * s + off
         i, f, g, o = jnp.split(a, 4, -1)
         c = f * c_prev + i * g
-        tc = jnp.tanh(c)
-        h = o * tc
-        if not tangent_terms:
-            return (h, c), h
+        return a, (i, f, g, o), c, jnp.tanh(c)
+
+    if not tangent_terms:
+        def step(carry, z):
+            _, (_, _, _, o), c, tc = cell(*carry, z)
+            return (o * tc, c), o * tc
+
+        return jax.lax.scan(step, (h0, c0), zx, unroll=unroll)
+
+    def step_terms(carry, t):
+        h_prev, c_prev, buf = carry
+        a, (i, f, g, o), c, tc = cell(h_prev, c_prev, jax.lax.dynamic_index_in_dim(buf, t, keepdims=False))
         # d[i f g o] -> dc, dh of this step: dc = f dc_prev + sum_k (dz * kd)_k (k = i, f, g), dh = amp dc + (dz * kd)_o.
         kd = jnp.concatenate([g, c_prev, i, tc], -1) * (s * s - (a - off) ** 2)
-        return (h, c), (h, kd, f, o * (1 - tc * tc))
+        buf = jax.lax.dynamic_update_index_in_dim(buf, kd, t, 0)
+        return (o * tc, c, buf), (o * tc, f, o * (1 - tc * tc))
 
-    return jax.lax.scan(step, (h0, c0), zx, unroll=unroll)
+    return jax.lax.scan(step_terms, (h0, c0, zx), jnp.arange(zx.shape[0]), unroll=unroll)
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(4,))
@@ -169,18 +180,18 @@ def _recurrence_jvp(unroll, primals, tangents):
     # the recurrent weights' tangent enters as one [T, H] x [H, 4H] product outside the scan.
     w_hh, zx, h0, c0 = primals
     dw_hh, dzx, dh0, dc0 = tangents
-    hidden = w_hh.shape[1]
-    (_, c_last), (hs, kd, f, amp) = _recurrence_scan(w_hh, zx, h0, c0, unroll, True)
+    (_, c_last, kd), (hs, f, amp) = _recurrence_scan(w_hh, zx, h0, c0, unroll, True)
     dz_in = dzx + jnp.concatenate([h0[None], hs[:-1]]) @ dw_hh.T
     w_hh_t = w_hh.T
-    mask = jnp.asarray([1, 1, 1, 0], zx.dtype)[:, None]
 
     def step(carry, inp):
         dh, dc = carry
         dz, kd_t, f_t, amp_t = inp
-        p = ((dz + dh @ w_hh_t) * kd_t).reshape(4, hidden)
-        dc = f_t * dc + jnp.sum(p * mask, 0)
-        dh = amp_t * dc + jnp.sum(p * (1 - mask), 0)
+        # split, not slices or masks: its transpose is one concatenate, which XLA:CPU vectorises
+        # (pads or a [4, H] mask broadcast cost 3x as much per backward step).
+        p_i, p_f, p_g, p_o = jnp.split((dz + dh @ w_hh_t) * kd_t, 4, -1)
+        dc = f_t * dc + (p_i + p_f + p_g)
+        dh = amp_t * dc + p_o
         return (dh, dc), dh
 
     (_, dc_last), dhs = jax.lax.scan(step, (dh0, dc0), (dz_in, kd, f, amp), unroll=unroll)
