@@ -199,7 +199,8 @@ def _recurrence_jvp(unroll, primals, tangents):
 
 
 def lstm_layer(
-    params: LSTMLayer, xs: Float[Array, "t f"], state: LSTMState | None = None, unroll: int | bool = 1
+    params: LSTMLayer, xs: Float[Array, "t f"], state: LSTMState | None = None, unroll: int | bool = 1,
+    extra: Float[Array, " e"] | None = None,
 ) -> tuple[Float[Array, "t h"], LSTMState]:
     """Runs `lstm_cell` over a sequence by ``jax.lax.scan``, the input projection hoisted.
 
@@ -214,13 +215,20 @@ def lstm_layer(
       xs: the inputs, ``[T, F]``.
       state: initial state (default zeros).
       unroll: ``jax.lax.scan`` unroll factor.
+      extra: constant features ``e [E]`` appended to every step's input (the layer reads ``[x_t, e]``,
+        ``F`` counting both), or None; projected once, ``W_ih [x_t, e] = U x_t + V e``.
 
     Returns:
       ``(hs [T, H], final state)``.
     """
     if state is None:
         state = lstm_zero_state(params, xs.dtype)
-    zx = xs @ params.w_ih.T + (params.b_ih + params.b_hh)
+    bias = params.b_ih + params.b_hh
+    if extra is None:
+        zx = xs @ params.w_ih.T + bias
+    else:
+        f = xs.shape[-1]
+        zx = xs @ params.w_ih[:, :f].T + (params.w_ih[:, f:] @ extra + bias)
     hs, c_last = _recurrence(params.w_hh, zx, state.h, state.c, unroll)
     return hs, LSTMState(hs[-1], c_last)
 
@@ -339,7 +347,7 @@ def stacked_lstm(
     if schedule != "layers":
         raise ValueError(f"schedule must be one of {SCHEDULES}, got {schedule!r}")
     for layer in params:
-        xs, _ = lstm_layer(layer, xs if extra is None else append_constant(xs, extra), unroll=unroll)
+        xs, _ = lstm_layer(layer, xs, unroll=unroll, extra=extra)
     return xs
 
 
