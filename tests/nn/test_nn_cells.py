@@ -12,6 +12,7 @@ from jaxglove.nn import (
     bt_lstm_cell,
     get_model,
     lstm_cell,
+    lstm_layer,
     stacked_lstm,
     stacked_lstm_init,
     temporal_attention,
@@ -83,6 +84,15 @@ def test_stacked_lstm_matches_numpy(xs):
     for layer in params:
         ref = np_lstm_layer(*layer, ref)
     np.testing.assert_allclose(got, ref, rtol=RTOL, atol=ATOL, err_msg="stacked_lstm hidden states")
+
+
+def test_lstm_layer_extra_matches_numpy_on_the_appended_input(xs):
+    """``extra=e`` (projected once) is the layer on ``[x_t, e]``."""
+    layer = stacked_lstm_init(jax.random.key(3), 3, 5, 1, extra=2)[0]
+    e = np.asarray([0.7, -1.3], np.float32)
+    got, _ = jax.jit(lambda x, e: lstm_layer(layer, x, extra=e))(jnp.asarray(xs), jnp.asarray(e))
+    ref = np_lstm_layer(*layer, np.concatenate([xs, np.broadcast_to(e, (xs.shape[0], 2))], 1))
+    np.testing.assert_allclose(got, ref, rtol=RTOL, atol=ATOL)
 
 
 def test_scan_equals_step_loop_and_unroll(xs):
