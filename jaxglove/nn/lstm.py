@@ -134,29 +134,39 @@ def _gate_scale(hidden: int, dtype: Any) -> tuple[Array, Array]:
     return s, jnp.where(s == 1, 0.0, 0.5).astype(dtype)
 
 
-def _gates(z: Array, c_prev: Array, s: Array, off: Array, tangent_terms: bool):
-    """``((h, c), out)`` of one step from the pre-activations ``z [.., 4H]``; ``out`` as `_recurrence_scan`."""
+def _cell(z: Array, c_prev: Array, s: Array, off: Array):
+    """``(a, (i, f, g, o), c, tanh(c))`` of one step from the pre-activations ``z [.., 4H]``."""
     a = jnp.tanh(z * s) * s + off
     i, f, g, o = jnp.split(a, 4, -1)
     c = f * c_prev + i * g
-    tc = jnp.tanh(c)
-    h = o * tc
-    if not tangent_terms:
-        return (h, c), h
-    # d[i f g o] -> dc, dh of this step: dc = f dc_prev + sum_k (dz * kd)_k (k = i, f, g), dh = amp dc + (dz * kd)_o.
-    kd = jnp.concatenate([g, c_prev, i, tc], -1) * (s * s - (a - off) ** 2)
-    return (h, c), (h, kd, f, o * (1 - tc * tc))
+    return a, (i, f, g, o), c, jnp.tanh(c)
 
 
 def _recurrence_scan(w_hh: Array, zx: Array, h0: Array, c0: Array, unroll: int | bool, tangent_terms: bool):
+    """The LSTM recurrence over ``zx [T, 4H]``: ``((h_T, c_T), hs)``, or with ``tangent_terms`` also the
+    terms of `_recurrence_jvp`, ``((h_T, c_T, kd), (hs, f, amp))``. ``kd [T, 4H]`` overwrites ``zx`` step by
+    step (``zx_t`` is dead once read), so XLA needs no zero-filled ``[T, 4H]`` output buffer for it."""
     s, off = _gate_scale(w_hh.shape[1], zx.dtype)
     w_hh_t = w_hh.T
 
-    def step(carry, z):
-        h_prev, c_prev = carry
-        return _gates(z + h_prev @ w_hh_t, c_prev, s, off, tangent_terms)
+    if not tangent_terms:
+        def step(carry, z):
+            h_prev, c_prev = carry
+            _, (_, _, _, o), c, tc = _cell(z + h_prev @ w_hh_t, c_prev, s, off)
+            return (o * tc, c), o * tc
 
-    return jax.lax.scan(step, (h0, c0), zx, unroll=unroll)
+        return jax.lax.scan(step, (h0, c0), zx, unroll=unroll)
+
+    def step_terms(carry, t):
+        h_prev, c_prev, buf = carry
+        z = jax.lax.dynamic_index_in_dim(buf, t, keepdims=False) + h_prev @ w_hh_t
+        a, (i, f, g, o), c, tc = _cell(z, c_prev, s, off)
+        # d[i f g o] -> dc, dh of this step: dc = f dc_prev + sum_k (dz * kd)_k (k = i, f, g), dh = amp dc + (dz * kd)_o.
+        kd = jnp.concatenate([g, c_prev, i, tc], -1) * (s * s - (a - off) ** 2)
+        buf = jax.lax.dynamic_update_index_in_dim(buf, kd, t, 0)
+        return (o * tc, c, buf), (o * tc, f, o * (1 - tc * tc))
+
+    return jax.lax.scan(step_terms, (h0, c0, zx), jnp.arange(zx.shape[0]), unroll=unroll)
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(4,))
@@ -173,18 +183,18 @@ def _recurrence_jvp(unroll, primals, tangents):
     # the recurrent weights' tangent enters as one [T, H] x [H, 4H] product outside the scan.
     w_hh, zx, h0, c0 = primals
     dw_hh, dzx, dh0, dc0 = tangents
-    hidden = w_hh.shape[1]
-    (_, c_last), (hs, kd, f, amp) = _recurrence_scan(w_hh, zx, h0, c0, unroll, True)
+    (_, c_last, kd), (hs, f, amp) = _recurrence_scan(w_hh, zx, h0, c0, unroll, True)
     dz_in = dzx + jnp.concatenate([h0[None], hs[:-1]]) @ dw_hh.T
     w_hh_t = w_hh.T
-    mask = jnp.asarray([1, 1, 1, 0], zx.dtype)[:, None]
 
     def step(carry, inp):
         dh, dc = carry
         dz, kd_t, f_t, amp_t = inp
-        p = ((dz + dh @ w_hh_t) * kd_t).reshape(4, hidden)
-        dc = f_t * dc + jnp.sum(p * mask, 0)
-        dh = amp_t * dc + jnp.sum(p * (1 - mask), 0)
+        # split, not slices or masks: its transpose is one concatenate, which XLA:CPU vectorises
+        # (pads or a [4, H] mask broadcast cost 3x as much per backward step).
+        p_i, p_f, p_g, p_o = jnp.split((dz + dh @ w_hh_t) * kd_t, 4, -1)
+        dc = f_t * dc + (p_i + p_f + p_g)
+        dh = amp_t * dc + p_o
         return (dh, dc), dh
 
     (_, dc_last), dhs = jax.lax.scan(step, (dh0, dc0), (dz_in, kd, f, amp), unroll=unroll)
@@ -208,7 +218,8 @@ def _recurrence_in(w: Array, us: Array, bias: Array, h0: Array, c0: Array, unrol
     def step(carry, inp):
         h_prev, c_prev = carry
         u, b = inp
-        return _gates(jnp.concatenate([h_prev, u], -1) @ w_t + b, c_prev, s, off, False)
+        _, (_, _, _, o), c, tc = _cell(jnp.concatenate([h_prev, u], -1) @ w_t + b, c_prev, s, off)
+        return (o * tc, c), o * tc
 
     (_, c_last), hs = jax.lax.scan(step, (h0, c0), (us, bias), unroll=unroll)
     return hs, c_last
@@ -225,7 +236,8 @@ def _recurrence_in_jvp(unroll, primals, tangents):
 
 
 def lstm_layer(
-    params: LSTMLayer, xs: Float[Array, "t f"], state: LSTMState | None = None, unroll: int | bool = 1
+    params: LSTMLayer, xs: Float[Array, "t f"], state: LSTMState | None = None, unroll: int | bool = 1,
+    extra: Float[Array, " e"] | None = None,
 ) -> tuple[Float[Array, "t h"], LSTMState]:
     """Runs `lstm_cell` over a sequence by ``jax.lax.scan``, the input projection hoisted.
 
@@ -240,13 +252,20 @@ def lstm_layer(
       xs: the inputs, ``[T, F]``.
       state: initial state (default zeros).
       unroll: ``jax.lax.scan`` unroll factor.
+      extra: constant features ``e [E]`` appended to every step's input (the layer reads ``[x_t, e]``,
+        ``F`` counting both), or None; projected once, ``W_ih [x_t, e] = U x_t + V e``.
 
     Returns:
       ``(hs [T, H], final state)``.
     """
     if state is None:
         state = lstm_zero_state(params, xs.dtype)
-    zx = xs @ params.w_ih.T + (params.b_ih + params.b_hh)
+    bias = params.b_ih + params.b_hh
+    if extra is None:
+        zx = xs @ params.w_ih.T + bias
+    else:
+        f = xs.shape[-1]
+        zx = xs @ params.w_ih[:, :f].T + (params.w_ih[:, f:] @ extra + bias)
     hs, c_last = _recurrence(params.w_hh, zx, state.h, state.c, unroll)
     return hs, LSTMState(hs[-1], c_last)
 
@@ -383,7 +402,7 @@ def stacked_lstm(
     if schedule != "layers":
         raise ValueError(f"schedule must be one of {SCHEDULES}, got {schedule!r}")
     for layer in params:
-        xs, _ = lstm_layer(layer, xs if extra is None else append_constant(xs, extra), unroll=unroll)
+        xs, _ = lstm_layer(layer, xs, unroll=unroll, extra=extra)
     return xs
 
 
