@@ -142,12 +142,28 @@ def _cell(z: Array, c_prev: Array, s: Array, off: Array):
     return a, (i, f, g, o), c, jnp.tanh(c)
 
 
+def _kd(a: Array, i: Array, g: Array, c_prev: Array, tc: Array, s: Array, off: Array) -> Array:
+    # d[i f g o] -> dc, dh of this step: dc = f dc_prev + sum_k (dz * kd)_k (k = i, f, g), dh = amp dc + (dz * kd)_o.
+    return jnp.concatenate([g, c_prev, i, tc], -1) * (s * s - (a - off) ** 2)
+
+
 def _recurrence_scan(w_hh: Array, zx: Array, h0: Array, c0: Array, unroll: int | bool, tangent_terms: bool):
     """The LSTM recurrence over ``zx [T, 4H]``: ``((h_T, c_T), hs)``, or with ``tangent_terms`` also the
-    terms of `_recurrence_jvp`, ``((h_T, c_T, kd), (hs, f, amp))``. ``kd [T, 4H]`` overwrites ``zx`` step by
-    step (``zx_t`` is dead once read), so XLA needs no zero-filled ``[T, 4H]`` output buffer for it."""
+    terms of `_recurrence_jvp`, ``((h_T, c_T, kd), (hs, f, amp))``. On the CPU ``kd [T, 4H]`` overwrites
+    ``zx`` step by step (``zx_t`` is dead once read), so XLA:CPU fills no ``[T, 4H]`` output buffer with
+    zeros (a 10 % faster train step there); on a GPU ``kd`` is a scan output (7.6 % faster sata_lstm
+    train step on an H100 than in place)."""
     s, off = _gate_scale(w_hh.shape[1], zx.dtype)
     w_hh_t = w_hh.T
+
+    if tangent_terms and jax.default_backend() != "cpu":
+        def step_out(carry, z):
+            h_prev, c_prev = carry
+            a, (i, f, g, o), c, tc = _cell(z + h_prev @ w_hh_t, c_prev, s, off)
+            return (o * tc, c), (o * tc, _kd(a, i, g, c_prev, tc, s, off), f, o * (1 - tc * tc))
+
+        (h, c), (hs, kd, f, amp) = jax.lax.scan(step_out, (h0, c0), zx, unroll=unroll)
+        return (h, c, kd), (hs, f, amp)
 
     if not tangent_terms:
         def step(carry, z):
@@ -161,9 +177,7 @@ def _recurrence_scan(w_hh: Array, zx: Array, h0: Array, c0: Array, unroll: int |
         h_prev, c_prev, buf = carry
         z = jax.lax.dynamic_index_in_dim(buf, t, keepdims=False) + h_prev @ w_hh_t
         a, (i, f, g, o), c, tc = _cell(z, c_prev, s, off)
-        # d[i f g o] -> dc, dh of this step: dc = f dc_prev + sum_k (dz * kd)_k (k = i, f, g), dh = amp dc + (dz * kd)_o.
-        kd = jnp.concatenate([g, c_prev, i, tc], -1) * (s * s - (a - off) ** 2)
-        buf = jax.lax.dynamic_update_index_in_dim(buf, kd, t, 0)
+        buf = jax.lax.dynamic_update_index_in_dim(buf, _kd(a, i, g, c_prev, tc, s, off), t, 0)
         return (o * tc, c, buf), (o * tc, f, o * (1 - tc * tc))
 
     return jax.lax.scan(step_terms, (h0, c0, zx), jnp.arange(zx.shape[0]), unroll=unroll)
