@@ -142,6 +142,11 @@ def _cell(z: Array, c_prev: Array, s: Array, off: Array):
     return a, (i, f, g, o), c, jnp.tanh(c)
 
 
+def _kd_in_place() -> bool:
+    """Whether `_recurrence_scan` writes ``kd`` over ``zx`` (static: the default backend is the CPU)."""
+    return jax.default_backend() == "cpu"
+
+
 def _kd(a: Array, i: Array, g: Array, c_prev: Array, tc: Array, s: Array, off: Array) -> Array:
     # d[i f g o] -> dc, dh of this step: dc = f dc_prev + sum_k (dz * kd)_k (k = i, f, g), dh = amp dc + (dz * kd)_o.
     return jnp.concatenate([g, c_prev, i, tc], -1) * (s * s - (a - off) ** 2)
@@ -156,7 +161,7 @@ def _recurrence_scan(w_hh: Array, zx: Array, h0: Array, c0: Array, unroll: int |
     s, off = _gate_scale(w_hh.shape[1], zx.dtype)
     w_hh_t = w_hh.T
 
-    if tangent_terms and jax.default_backend() != "cpu":
+    if tangent_terms and not _kd_in_place():
         def step_out(carry, z):
             h_prev, c_prev = carry
             a, (i, f, g, o), c, tc = _cell(z + h_prev @ w_hh_t, c_prev, s, off)

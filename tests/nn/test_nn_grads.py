@@ -116,13 +116,18 @@ def test_bending_term_grads_finite_and_correct(g, rho_value):
         assert float(_bending_term(-args[0], args[1])) == -float(_bending_term(*args))
 
 
-def test_lstm_layer_custom_jvp_matches_autodiff_of_the_cell_float64():
+@pytest.mark.parametrize("kd_in_place", [True, False], ids=["kd-in-place", "kd-scan-output"])
+def test_lstm_layer_custom_jvp_matches_autodiff_of_the_cell_float64(kd_in_place, monkeypatch):
     """`lstm_layer`'s hand-written JVP (and its transpose) against autodiff through `lstm_cell`.
 
     Forward and reverse mode, under ``vmap``, with a nonzero initial state and cotangents on every
-    output (``hs``, final ``h`` and ``c``), so the initial-state and final-cell terms are exercised.
+    output (``hs``, final ``h`` and ``c``), so the initial-state and final-cell terms are exercised;
+    both forms of the saved terms (in place on the CPU, a scan output on GPUs).
     """
     from jaxglove.nn import LSTMState, lstm_cell, lstm_layer, stacked_lstm_init
+    from jaxglove.nn import lstm as lstm_module
+
+    monkeypatch.setattr(lstm_module, "_kd_in_place", lambda: kd_in_place)
 
     with jax.enable_x64(True):
         layer = stacked_lstm_init(jax.random.key(0), 3, 5, 1)[0]
