@@ -99,27 +99,10 @@ def _train(name: str) -> Callable[[], Any]:
 
 
 def _sweep() -> Callable[[], Any]:
-    from benchmarks.sweep import BATCH, WINDOW, _setup
-    from jaxglove.sweep.models import sweep_fns
+    from benchmarks.sweep import _setup, sweep_epoch_fn
 
-    m = 32
-    ds, ends, nz, model, seeds, lrs, Hyper, Norm, *_ = _setup(m, 100, 64)
-    fns = sweep_fns(model.name, model.config, BATCH, WINDOW, False, None)
-    hyper = Hyper(jnp.asarray(seeds), jnp.asarray(lrs), jnp.full((m,), 1e-5, jnp.float32), jnp.zeros((m,), jnp.float32),
-                  jnp.ones((m, 1), jnp.float32))
-    norm = Norm(*(jnp.broadcast_to(jnp.asarray(getattr(nz, k)), (m,) + getattr(nz, k).shape)
-                  for k in ("x_mean", "x_std", "y_mean", "y_std")))
-    x, y = jnp.asarray(ds.x), jnp.asarray(ds.y)
-    ends_m = jnp.broadcast_to(jnp.asarray(ends, jnp.int32), (m, len(ends)))
-    state = {"p": fns.init(hyper.seed), "e": 0}
-
-    def call():
-        p, o = state["p"]
-        p, o, loss = fns.epoch(p, o, hyper, norm, jnp.asarray(state["e"], jnp.int32), x, y, ends_m)
-        state["p"], state["e"] = (p, o), state["e"] + 1
-        return loss
-
-    return call
+    ds, ends, nz, model, seeds, lrs, Hyper, Norm, *_ = _setup(32, 100, 64)
+    return sweep_epoch_fn(ds, ends, nz, model, seeds, lrs, Hyper, Norm)[0]
 
 
 def main(argv: list[str] | None = None) -> dict:

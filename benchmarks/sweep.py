@@ -15,7 +15,6 @@ single CPU device one member at a time, unrolled in the one program), reported a
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -49,30 +48,35 @@ def _setup(n_members: int, hidden: int, steps: int):
     return ds, ends, nz, model, seeds, lrs, Hyper, Norm, init_key, make_epoch_fn, optimizer
 
 
-def _bench(n_members: int, hidden: int, steps: int, repeats: int, width=None) -> dict:
+def sweep_epoch_fn(ds, ends, nz, model, seeds, lrs, Hyper, Norm, width=None):
+    """``(epoch() -> loss, fns)``: each call trains one epoch of all members in one vmapped call (`_setup`'s
+    outputs; `jaxglove.sweep.models.sweep_fns` with ``width``), the members' state kept inside."""
     from jaxglove.sweep.models import sweep_fns
 
-    ds, ends, nz, model, seeds, lrs, Hyper, Norm, init_key, make_epoch_fn, optimizer = _setup(n_members, hidden, steps)
+    m = len(seeds)
     x, y = jnp.asarray(ds.x), jnp.asarray(ds.y)
-    xn, yn = jnp.asarray(nz.x(ds.x)), jnp.asarray(nz.y(ds.y))
-    d_ends = jnp.asarray(ends, jnp.int32)
-
-    # jaxglove: all members in one vmapped call per epoch
     fns = sweep_fns(model.name, model.config, BATCH, WINDOW, False, width)
-    m = n_members
     hyper = Hyper(jnp.asarray(seeds), jnp.asarray(lrs), jnp.full((m,), 1e-5, jnp.float32), jnp.zeros((m,), jnp.float32),
                   jnp.ones((m, 1), jnp.float32))
     norm = Norm(*(jnp.broadcast_to(jnp.asarray(getattr(nz, k)), (m,) + getattr(nz, k).shape)
                   for k in ("x_mean", "x_std", "y_mean", "y_std")))
-    ends_m = jnp.broadcast_to(d_ends, (m, d_ends.shape[0]))
+    ends_m = jnp.broadcast_to(jnp.asarray(ends, jnp.int32), (m, len(ends)))
     state = {"p": fns.init(hyper.seed), "e": 0}
 
-    def sweep_epoch():
+    def epoch():
         p, o = state["p"]
         p, o, loss = fns.epoch(p, o, hyper, norm, jnp.asarray(state["e"], jnp.int32), x, y, ends_m)
-        state["p"] = (p, o)
-        state["e"] += 1
+        state["p"], state["e"] = (p, o), state["e"] + 1
         return loss
+
+    return epoch, fns
+
+
+def _bench(n_members: int, hidden: int, steps: int, repeats: int, width=None) -> dict:
+    ds, ends, nz, model, seeds, lrs, Hyper, Norm, init_key, make_epoch_fn, optimizer = _setup(n_members, hidden, steps)
+    xn, yn = jnp.asarray(nz.x(ds.x)), jnp.asarray(nz.y(ds.y))
+    d_ends = jnp.asarray(ends, jnp.int32)
+    sweep_epoch, fns = sweep_epoch_fn(ds, ends, nz, model, seeds, lrs, Hyper, Norm, width)
 
     # peer: the training engineer's epoch, one member after another (one compile per distinct lr)
     epoch_fns = {float(lr): make_epoch_fn(model, optimizer(float(lr), 1e-5), BATCH, WINDOW, 0.0, (1.0,)) for lr in set(lrs.tolist())}
@@ -92,7 +96,7 @@ def _bench(n_members: int, hidden: int, steps: int, repeats: int, width=None) ->
         return out
 
     t_sweep, t_seq = paired_median((sweep_epoch, jax_sync), (sequential_epochs, jax_sync), repeats=repeats, warmup=1)
-    return {"jaxglove_s": t_sweep, "peer_s": t_seq, "vmap_width": fns.width or m, "unroll": model.config.unroll,
+    return {"jaxglove_s": t_sweep, "peer_s": t_seq, "vmap_width": fns.width or n_members, "unroll": model.config.unroll,
             "schedule": model.config.schedule}
 
 

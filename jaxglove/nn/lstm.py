@@ -161,22 +161,19 @@ def _recurrence_scan(w_hh: Array, zx: Array, h0: Array, c0: Array, unroll: int |
     s, off = _gate_scale(w_hh.shape[1], zx.dtype)
     w_hh_t = w_hh.T
 
-    if tangent_terms and not _kd_in_place():
-        def step_out(carry, z):
-            h_prev, c_prev = carry
-            a, (i, f, g, o), c, tc = _cell(z + h_prev @ w_hh_t, c_prev, s, off)
-            return (o * tc, c), (o * tc, _kd(a, i, g, c_prev, tc, s, off), f, o * (1 - tc * tc))
-
-        (h, c), (hs, kd, f, amp) = jax.lax.scan(step_out, (h0, c0), zx, unroll=unroll)
-        return (h, c, kd), (hs, f, amp)
-
-    if not tangent_terms:
+    if not (tangent_terms and _kd_in_place()):
         def step(carry, z):
             h_prev, c_prev = carry
-            _, (_, _, _, o), c, tc = _cell(z + h_prev @ w_hh_t, c_prev, s, off)
-            return (o * tc, c), o * tc
+            a, (i, f, g, o), c, tc = _cell(z + h_prev @ w_hh_t, c_prev, s, off)
+            if not tangent_terms:
+                return (o * tc, c), o * tc
+            return (o * tc, c), (o * tc, _kd(a, i, g, c_prev, tc, s, off), f, o * (1 - tc * tc))
 
-        return jax.lax.scan(step, (h0, c0), zx, unroll=unroll)
+        (h, c), out = jax.lax.scan(step, (h0, c0), zx, unroll=unroll)
+        if not tangent_terms:
+            return (h, c), out
+        hs, kd, f, amp = out
+        return (h, c, kd), (hs, f, amp)
 
     def step_terms(carry, t):
         h_prev, c_prev, buf = carry
