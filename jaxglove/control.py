@@ -320,10 +320,11 @@ def training_dataset(variant: str = "sata", objects_: Sequence[str] | None = Non
             ys.append(np.stack(target, -1))
             trials.append(Trial(obj, "train" if i < train_per_object else "test",
                                 {"stiffness": k, "command_max": float(cmd[i, :, 0].max())}))
-        loops = [(holds_per_object, run, 0.0, 101 * r)
+        # (trials, index of the fed-back estimator in [true force, *hold_runs], that estimator, dither, seed offset)
+        loops = [(holds_per_object, r, run, 0.0, 101 * r)
                  for r, run in enumerate([None, *hold_runs] if holds_per_object else [])]
-        loops += [(dither_holds_per_object, None, hold_dither, 50)] if dither_holds_per_object else []
-        for r, (count, run, dither, offset) in enumerate(loops):
+        loops += [(dither_holds_per_object, 0, None, hold_dither, 50)] if dither_holds_per_object else []
+        for count, r, run, dither, offset in loops:
             hx, hf = hold_trials(variant, params, count, seed * 1000 + j + offset, duration_s,
                                  hold_targets, hold_preload, hold_gains, run, dither)
             for i in range(count):
