@@ -19,7 +19,8 @@ forward-mode rollout).
 Run: ``python -m benchmarks.sysid [--full]`` or ``python -m benchmarks.run --suite sysid``.
 
 Also ``python -m benchmarks.sysid --recalibrate``: the recalibration workflow end to end on quick
-SATA data (simulate, train a small LSTM, `jaxglove.sysid.recalibrate`), printing RMSE before/after.
+SATA data (simulate, train a small LSTM, `jaxglove.sysid.recalibrate`, and the control fine-tuned on
+the nominal plant), printing RMSE before/after.
 """
 
 from __future__ import annotations
@@ -99,35 +100,59 @@ def full_dataset(seed: int = 0):
     return ds.select(ds.trial_indices("train")[:4])
 
 
+def recalibration_problem(seed: int = 0):
+    """The plant fit of the recalibration workflow (docs/sysid.md): 8 re-assembly parameters.
+
+    Quick SATA protocol data of O2, O4, O6; the 3 ``repeat`` trials ``recalibrate`` fits (one per
+    object); names `jaxglove.sysid.recalibration_params`; start at the nominal plant (the fit's
+    default); truth ``meta["repeat_plant"]``.
+
+    Returns:
+      ``(dataset, names, start, truth, trials)``.
+    """
+    from jaxglove import sysid
+    from jaxglove.data.protocols import sata
+
+    ds = sata.simulate(seed=seed, quick=True, objects=["O2", "O4", "O6"])
+    names = sysid.recalibration_params("sata")
+    start = {k: float(v) for k, v in sysid.trial_plant(ds, 0).items() if k in names}
+    return ds, names, start, dict(ds.meta["repeat_plant"]), sysid.select_trials(ds, 3, split="repeat")
+
+
 def run(quick: bool = True, central_steps: tuple = (1e-2, 3e-3, 1e-3),
-                forward_steps: tuple = (1e-2, 3e-3, 1e-3, 3e-4)) -> list[dict]:
+        forward_steps: tuple = (1e-2, 3e-3, 1e-3, 3e-4), problem: str = "recovery") -> list[dict]:
     """Rows ``sysid/lm_exact_vs_fd[_forward]_h``: the whole fit (std prefit + weighted fit) to the same cost.
 
     One row per finite-difference scheme and step (logistic coordinates: central differences with
     ``central_steps``, forward differences as MuJoCo's sysid toolbox with ``forward_steps``), all
-    against the same exact runs.
+    against the same exact runs. ``problem``: ``"recovery"`` (the 4 parameters of the recovery test;
+    ``quick=False``: on protocol data) or ``"recalibration"`` (`recalibration_problem`).
     """
     import jax.numpy as jnp
 
     from jaxglove import sysid
 
-    ds = quick_dataset() if quick else full_dataset()
-    truth = dict(TRUE)
-    if not quick:
-        truth["object_stiffness"] = float(np.mean([t.meta["stiffness"] for t in ds.trials]))
-    problem = sysid.build_problem(ds, NAMES, list(range(ds.num_trials)))
-    z0 = sysid.to_unconstrained(problem, np.array([START[k] for k in NAMES]))[None]
+    if problem == "recalibration":
+        ds, names, start, truth, trials = recalibration_problem()
+    else:
+        ds, names, start, trials = (quick_dataset() if quick else full_dataset()), NAMES, START, None
+        truth = dict(TRUE)
+        if not quick:
+            truth["object_stiffness"] = float(np.mean([t.meta["stiffness"] for t in ds.trials]))
+    problem_ = sysid.build_problem(ds, names, trials if trials is not None else list(range(ds.num_trials)))
+    z0 = sysid.to_unconstrained(problem_, np.array([start[k] for k in names]))[None]
     methods = ([("exact", 1e-2, True)] + [("fd", h, True) for h in central_steps]
                + [("fd_forward", h, True) for h in forward_steps] + [("exact", 1e-2, False)])
     z = jnp.asarray(z0, jnp.float32)
-    r0 = sysid._compiled_residual()(problem, z)
+    r0 = sysid._compiled_residual()(problem_, z)
     for kind, h, lazy in methods:  # compile (one program per kind) + warm up
         if lazy:
-            sysid._compiled_jacobian(kind)(problem, z, r0, h)
+            sysid._compiled_jacobian(kind)(problem_, z, r0, h)
         else:
-            sysid._compiled(kind)(problem, z, h)
-    fit = lambda jac, h, lazy, **kw: sysid.fit(ds, NAMES, init=START, max_iter=30, jacobian=jac, fd_step=h,
-                                               lazy_jacobian=lazy, **kw)
+            sysid._compiled(kind)(problem_, z, h)
+    max_iter = 30 if problem == "recovery" else 60
+    fit = lambda jac, h, lazy, **kw: sysid.fit(ds, names, trials, init=start, max_iter=max_iter, jacobian=jac,
+                                               fd_step=h, lazy_jacobian=lazy, **kw)
     ref = fit("exact", 1e-2, True, ftol=1e-7)
     target = ref.cost * (1 + 1e-3)
     timed = {}
@@ -137,18 +162,19 @@ def run(quick: bool = True, central_steps: tuple = (1e-2, 3e-3, 1e-3),
         res.cpu_s = time.process_time() - c0
         if m not in timed or res.cpu_s < timed[m].cpu_s:
             timed[m] = res
-    return [_row(timed[methods[0]], timed[m], m, target, ds, truth, quick) for m in methods[1:]]
+    tag = "" if problem == "recovery" and quick else "_protocol" if problem == "recovery" else "_recalibration"
+    return [_row(timed[methods[0]], timed[m], m, target, ds, truth, names, tag) for m in methods[1:]]
 
 
-def _row(ex, fd, method, target, ds, truth, quick) -> dict:
+def _row(ex, fd, method, target, ds, truth, names, tag) -> dict:
     from benchmarks.common import device_name
 
     kind, step, lazy = method
-    err = lambda res: {k: float(res.params[k] / truth[k] - 1) for k in NAMES}
-    width = {"fd": 2 * len(NAMES), "fd_forward": len(NAMES), "exact": 1}[kind]  # rollouts per Jacobian
+    err = lambda res: {k: float(res.params[k] / truth[k] - 1) for k in names}
+    width = {"fd": 2 * len(names), "fd_forward": len(names), "exact": 1}[kind]  # rollouts per Jacobian
     scheme = {"fd": "central", "fd_forward": "forward", "exact": "exact (eager Jacobians)"}[kind]
     row = {
-        "name": f"sysid/lm_exact_vs_{kind}" + ("" if quick else "_protocol") + ("" if lazy else "_eager")
+        "name": f"sysid/lm_exact_vs_{kind}" + tag + ("" if lazy else "_eager")
         + f"_h{step:g}",
         "fd_scheme": scheme,
         "fd_step": step,
@@ -166,7 +192,7 @@ def _row(ex, fd, method, target, ds, truth, quick) -> dict:
         "peer_evaluations": fd.evaluations,
         "jacobians": ex.jacobians,
         "peer_jacobians": fd.jacobians,
-        "rollouts": ex.evaluations + ex.jacobians,  # primal rollouts (each exact J: 1 + 4 tangents)
+        "rollouts": ex.evaluations + ex.jacobians,  # primal rollouts (each exact J: 1 + n tangents)
         "peer_rollouts": fd.evaluations + fd.jacobians * width,
         "cost": ex.cost,
         "peer_cost": fd.cost,
@@ -174,8 +200,9 @@ def _row(ex, fd, method, target, ds, truth, quick) -> dict:
         "peer_reached_target": bool(fd.cost <= target),
         "s_per_evaluation": ex.time_s / max(ex.evaluations, 1),
         "peer_s_per_evaluation": fd.time_s / max(fd.evaluations, 1),
-        "trials": ds.num_trials,
-        "samples_per_trial": int(ds.trial_lengths()[0]),
+        "trials": len(ex.trials),
+        "parameters": len(names),
+        "samples_per_trial": int(ds.trial_lengths()[ex.trials[0]]),
         "rel_error": err(ex),
         "peer_rel_error": err(fd),
         "load_average": list(os.getloadavg()),
@@ -185,12 +212,18 @@ def _row(ex, fd, method, target, ds, truth, quick) -> dict:
     return row
 
 
-def recalibration_demo(workdir: str | None = None, epochs_train: int = 3, objects=("O2", "O4", "O6")) -> dict:
-    """The recalibration workflow on quick SATA data: simulate, train, recalibrate (slow: minutes)."""
+def recalibration_demo(workdir: str | None = None, epochs_train: int = 30, objects=("O2", "O4", "O6")) -> dict:
+    """The recalibration workflow of docs/sysid.md on quick SATA data (slow: minutes).
+
+    Simulate, train a 1 x 32 LSTM for ``epochs_train`` epochs, `jaxglove.sysid.recalibrate` (3 fit
+    trials, 3 fine-tuning epochs), and the control: the same fine-tuning on the *nominal* plant
+    re-simulated with the same seed, evaluated on the same held-out repeat trials.
+    """
     from jaxglove import sysid
     from jaxglove.data import dataset
     from jaxglove.data.protocols import sata
-    from jaxglove.train import train
+    from jaxglove.train import evaluate, load_run, train
+    from jaxglove.train.evaluation import Run
 
     work = Path(workdir or tempfile.mkdtemp(prefix="jaxglove_recal_"))
     data_dir = work / "data"
@@ -200,10 +233,15 @@ def recalibration_demo(workdir: str | None = None, epochs_train: int = 3, object
     run_dir = work / "run"
     if not (run_dir / "run.json").is_file():
         train(ds, model={"name": "lstm", "hidden_size": 32, "num_layers": 1, "window": 40, "num_features": 7},
-              epochs=epochs_train, run_dir=run_dir, stride=4)
+              epochs=epochs_train, run_dir=run_dir, stride=2)
     t0 = time.perf_counter()
-    res = sysid.recalibrate(run_dir, ds, trials=3, epochs=2, out=work / "recal", progress=lambda m: print(m, file=sys.stderr))
+    res = sysid.recalibrate(run_dir, ds, trials=3, epochs=3, out=work / "recal", progress=lambda m: print(m, file=sys.stderr))
     res["workflow_s"] = time.perf_counter() - t0
+    run = load_run(run_dir)
+    nominal = sata.simulate(seed=1, quick=True, objects=list(objects))  # recalibrate re-simulates with seed + 1
+    params, _ = sysid.finetune(run, nominal, epochs=3, seed=0)
+    control = evaluate(Run(run.model, params, run.normalizer, run.config), ds.select(res["eval_trials"]), "repeat")
+    res["control_nominal"] = {k: control[k] for k in res["after"]}
     res["workdir"] = str(work)
     return res
 
@@ -211,6 +249,9 @@ def recalibration_demo(workdir: str | None = None, epochs_train: int = 3, object
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--full", action="store_true", help="protocol data instead of the quick trials")
+    p.add_argument("--problem", default="recovery", choices=("recovery", "recalibration"),
+                   help="recovery: the 4 parameters of the recovery test; recalibration: the 8 re-assembly "
+                   "parameters of the recalibration fit")
     p.add_argument("--recalibrate", action="store_true", help="run the recalibration workflow demo")
     p.add_argument("--workdir", default=None)
     p.add_argument("--central", default="1e-2,3e-3,1e-3", help="central-difference steps (comma list)")
@@ -218,10 +259,12 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if args.recalibrate:
         res = recalibration_demo(args.workdir)
-        print(json.dumps({k: res[k] for k in ("before", "after", "overrides", "fit_trials", "workflow_s", "workdir")}, indent=1))
+        keys = ("before", "after", "control_nominal", "overrides", "fit_trials", "workflow_s", "workdir")
+        print(json.dumps({k: res[k] for k in keys}, indent=1))
         return 0
     steps = lambda v: tuple(float(x) for x in v.split(",") if x)
-    for row in run(quick=not args.full, central_steps=steps(args.central), forward_steps=steps(args.forward)):
+    for row in run(quick=not args.full, central_steps=steps(args.central), forward_steps=steps(args.forward),
+                   problem=args.problem):
         print(json.dumps(row, indent=1))
     return 0
 

@@ -81,6 +81,8 @@ OBJECT_PARAMS = ("object_stiffness", "object_damping", "object_span")
 #: ``diameter``; BT: ``size``).
 _OBJECT_KEYS = {"stiffness": "object_stiffness", "damping": "object_damping", "span": "object_span",
                 "size": "object_span", "diameter": "object_span", **{n: n for n in OBJECT_PARAMS}}
+#: Keys of the plant's own contact stiffness where it differs from the labelled ``stiffness``.
+_CONTACT_KEYS = {"contact_stiffness": "object_stiffness"}
 #: Residual channels per glove variant (sensor channels the plant simulates; BoA bending is an input).
 RESIDUAL_CHANNELS = {
     "sata": ("ext_tension_middle", "ext_tension_index", "flex_tension", "encoder", "current", "force"),
@@ -224,7 +226,9 @@ def trial_plant(dataset, i: int) -> dict[str, float]:
 
   Defaults of the variant, updated by ``dataset.meta["plant"]``, by the object table
   ``dataset.meta["objects"][object]`` (``stiffness``, ``damping``, ``radius``, ``span`` or the full
-  parameter names), and by the trial's metadata (the same object keys, and a ``plant`` dict).
+  parameter names; ``contact_stiffness``, where a rigid object's labelled stiffness is not the
+  plant's, wins over ``stiffness``), and by the trial's metadata (the same object keys, any plant
+  parameter by its name, e.g. the SATA protocol's per-trial ``hand_stiffness``, and a ``plant`` dict).
 
   Returns:
     name -> value for every ``glove.PARAMS`` name (SI units).
@@ -246,9 +250,10 @@ def trial_plant(dataset, i: int) -> dict[str, float]:
   trial = dataset.trials[i]
   take(dataset.meta.get("plant"))
   objects = dataset.meta.get("objects")
-  if isinstance(objects, dict):
-    take(objects.get(trial.object), _OBJECT_KEYS)
-  take(trial.meta, _OBJECT_KEYS)
+  for src in (objects.get(trial.object) if isinstance(objects, dict) else None, trial.meta):
+    take(src, _OBJECT_KEYS)
+    take(src, _CONTACT_KEYS)  # after ``stiffness``: a rigid object's label is not its contact stiffness
+  take(trial.meta, {n: n for n in glove.PARAMS})
   take(trial.meta.get("plant"))
   return values
 
@@ -1213,20 +1218,26 @@ def recalibration_params(protocol: str) -> tuple[str, ...]:
   return tuple(n for n in names if n in glove.PARAMS and n not in FIXED_PARAMS)
 
 
+#: Default fine-tuning step size as a fraction of the run's: a freshly initialised Adam at the full
+#: rate moves a trained estimator away from its optimum before it adapts (docs/sysid.md,
+#: recalibration: held-out repeat RMSE 0.221 N at the run's rate, 0.195 N at 0.3x, 3 epochs).
+FINETUNE_LR_SCALE = 0.3
+
+
 def finetune(run, dataset, *, epochs: int = 3, learning_rate: float | None = None, seed: int = 0,
              progress_fn: Callable[[int, dict], None] | None = None):
   """Continue training a loaded run on the ``train`` split of ``dataset`` (impure host loop).
 
   The run's normaliser is kept (the fine-tuned model reads inputs as before); the optimiser is the
   run's Adam + L2 (`jaxglove.train.optimizer`), freshly initialised, at ``learning_rate`` (default
-  the run's); one jitted ``lax.scan`` per epoch (`jaxglove.train.make_epoch_fn`); the parameters of
+  ``FINETUNE_LR_SCALE`` x the run's); one jitted ``lax.scan`` per epoch (`jaxglove.train.make_epoch_fn`); the parameters of
   the epoch of lowest validation loss (by-trial split of the training trials) are returned.
 
   Args:
     run: `jaxglove.train.Run` (``load_run``).
     dataset: data with the run's channels and a ``train`` split.
     epochs: fine-tuning epochs.
-    learning_rate: Adam step size.
+    learning_rate: Adam step size (default ``FINETUNE_LR_SCALE`` x the run's).
     seed: shuffling seed.
     progress_fn: ``progress_fn(epoch, record)``.
 
@@ -1250,7 +1261,7 @@ def finetune(run, dataset, *, epochs: int = 3, learning_rate: float | None = Non
   tr, va = windows.split_train_val(objects, train_all, config.val_fraction, seed)
   ends = jnp.asarray(windows.window_ends(dataset.offsets, tr, window, config.stride), jnp.int32)
   weights = tuple(float(w) for w in (config.loss_weights or model.loss_weights))
-  tx = loop.optimizer(learning_rate or config.learning_rate, config.weight_decay)
+  tx = loop.optimizer(learning_rate or FINETUNE_LR_SCALE * config.learning_rate, config.weight_decay)
   epoch_fn = loop.make_epoch_fn(model, tx, config.batch_size, window, config.noise_std, weights)
   loss_fn, _ = loop.make_eval_fn(model, window, weights)
   vb, vm = loop.pad_batches(windows.window_ends(dataset.offsets, va, window, 1), config.eval_batch_size)
@@ -1280,7 +1291,7 @@ def recalibrate(
     learning_rate: float | None = None,
     max_iter: int = 15,
     starts: int = 1,
-    scale: str = "std",
+    scale: str = "sensor",
     seed: int = 0,
     quick: bool | None = None,
     objects: Sequence[str] | None = None,
@@ -1304,8 +1315,8 @@ def recalibrate(
     names: plant parameters to fit.
     epochs, learning_rate: fine-tuning.
     max_iter, starts: plant fit.
-    scale: residual scale of the plant fit (`build_problem`; ``"std"``: the setting of the recorded
-      recalibration result in docs/sysid.md).
+    scale: residual scale of the plant fit (`build_problem`; ``"sensor"``: the data's sensor-noise
+      model, ``dataset.meta["plant"]``; ``"std"`` or ``"noise"`` for data without one).
     seed: seed of the re-simulation and fine-tuning.
     quick, objects: of the re-simulation.
     out: directory for ``result.json``, ``fit.png`` and ``run/`` (the fine-tuned run).

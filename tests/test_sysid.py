@@ -134,6 +134,9 @@ def test_cli_user_errors_exit_2(tmp_path, capsys):
   assert main(["sysid", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
   assert "--fit" in capsys.readouterr().err
   assert main(["sysid", str(tmp_path / "nope"), "--fit", "mu", "--out", str(tmp_path / "o")]) == 2
+  assert main(["recalibrate", str(tmp_path), "--data", str(tmp_path), "--out", str(tmp_path / "o"),
+               "--starts", "0"]) == 2
+  assert "--starts" in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------------------------
@@ -174,6 +177,20 @@ def test_sata_trial_inputs_follow_dataset_timing():
   np.testing.assert_allclose(theta, THETAS[2])
   plant = sysid.trial_plant(ds, 0)
   assert plant["object_stiffness"] == TRUE["object_stiffness"] and plant["object_span"] == 0.05
+
+
+def test_trial_plant_reads_the_protocols_per_trial_plant():
+  from jaxglove.plant import glove
+
+  ds = _sata_skeleton(2)
+  # as protocols.sata records a rigid O7 trial: label stiffness, the plant's contact stiffness, the hand's
+  rigid = Trial("O7", "repeat", {"stiffness": 5000.0, "rigid": True, "span": 0.05, "contact_stiffness": 2.0e4,
+                                 "hand_stiffness": 0.3, "reassembled": True})
+  ds = Dataset(**{**ds.__dict__, "trials": (rigid, ds.trials[1])})
+  p0, p1 = sysid.trial_plant(ds, 0), sysid.trial_plant(ds, 1)
+  assert (p0["object_stiffness"], p0["hand_stiffness"]) == (2.0e4, 0.3)
+  assert p1["object_stiffness"] == TRUE["object_stiffness"]
+  assert p1["hand_stiffness"] == float(glove.default_params("sata").hand_stiffness)
 
 
 def test_bt_trial_inputs_from_channels():

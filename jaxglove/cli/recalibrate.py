@@ -25,16 +25,19 @@ def add_parser(subparsers) -> None:
     p.add_argument("--trials", type=int, default=3, metavar="N", help="repeat trials for the plant fit (default 3)")
     p.add_argument("--fit", default=None, metavar="NAMES", help="plant parameters (default: the re-assembly ones)")
     p.add_argument("--epochs", type=int, default=3, help="fine-tuning epochs (default 3)")
-    p.add_argument("--learning-rate", type=float, default=None, help="fine-tuning step size (default: the run's)")
+    p.add_argument("--learning-rate", type=float, default=None, help="fine-tuning step size (default 0.3 x the run's)")
     p.add_argument("--max-iter", type=int, default=15, help="plant-fit iterations (default 15)")
+    p.add_argument("--starts", type=int, default=1, metavar="K", help="vmapped starting points of the plant fit (default 1)")
+    p.add_argument("--scale", default="sensor", choices=("sensor", "std", "noise"),
+                   help="residual scale of the plant fit (default sensor: the plant's sensor-noise model; see jaxglove sysid)")
     p.add_argument("--seed", type=int, default=0, help="seed of the re-simulation and fine-tuning")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.trials < 1 or args.epochs < 0 or args.max_iter < 1:
-        raise JaxgloveError("--trials and --max-iter must be >= 1, --epochs >= 0")
+    if args.trials < 1 or args.epochs < 0 or args.max_iter < 1 or args.starts < 1:
+        raise JaxgloveError("--trials, --max-iter and --starts must be >= 1, --epochs >= 0")
     names = None
     if args.fit is not None:
         names = [s.strip() for s in args.fit.split(",") if s.strip()]
@@ -52,8 +55,8 @@ def run(args: argparse.Namespace) -> int:
             print(msg, file=sys.stderr)
 
     res = sysid.recalibrate(args.run_dir, ds, trials=args.trials, names=names, epochs=args.epochs,
-                            learning_rate=args.learning_rate, max_iter=args.max_iter, seed=args.seed,
-                            out=args.out, progress=say)
+                            learning_rate=args.learning_rate, max_iter=args.max_iter, starts=args.starts,
+                            scale=args.scale, seed=args.seed, out=args.out, progress=say)
     if args.json:
         print(json.dumps({k: res[k] for k in ("before", "after", "overrides", "fit_trials", "eval_trials")}))
     else:
