@@ -212,12 +212,14 @@ def _row(ex, fd, method, target, ds, truth, names, tag) -> dict:
     return row
 
 
-def recalibration_demo(workdir: str | None = None, epochs_train: int = 30, objects=("O2", "O4", "O6")) -> dict:
+def recalibration_demo(workdir: str | None = None, epochs_train: int = 30, objects=("O2", "O4", "O6"),
+                       seed: int = 0) -> dict:
     """The recalibration workflow of docs/sysid.md on quick SATA data (slow: minutes).
 
-    Simulate, train a 1 x 32 LSTM for ``epochs_train`` epochs, `jaxglove.sysid.recalibrate` (3 fit
-    trials, 3 fine-tuning epochs), and the control: the same fine-tuning on the *nominal* plant
-    re-simulated with the same seed, evaluated on the same held-out repeat trials.
+    Simulate (protocol seed ``seed``), train a 1 x 32 LSTM for ``epochs_train`` epochs,
+    `jaxglove.sysid.recalibrate` with its defaults (3 fit trials), and the control: the same
+    fine-tuning on the *nominal* plant re-simulated with the same seed, evaluated on the same
+    held-out repeat trials.
     """
     from jaxglove import sysid
     from jaxglove.data import dataset
@@ -228,20 +230,23 @@ def recalibration_demo(workdir: str | None = None, epochs_train: int = 30, objec
     work = Path(workdir or tempfile.mkdtemp(prefix="jaxglove_recal_"))
     data_dir = work / "data"
     if not (data_dir / "dataset.json").is_file():
-        dataset.save(sata.simulate(seed=0, quick=True, objects=list(objects)), data_dir)
+        dataset.save(sata.simulate(seed=seed, quick=True, objects=list(objects)), data_dir)
     ds = dataset.load(data_dir)
     run_dir = work / "run"
     if not (run_dir / "run.json").is_file():
         train(ds, model={"name": "lstm", "hidden_size": 32, "num_layers": 1, "window": 40, "num_features": 7},
               epochs=epochs_train, run_dir=run_dir, stride=2)
     t0 = time.perf_counter()
-    res = sysid.recalibrate(run_dir, ds, trials=3, epochs=3, out=work / "recal", progress=lambda m: print(m, file=sys.stderr))
+    res = sysid.recalibrate(run_dir, ds, trials=3, out=work / "recal", progress=lambda m: print(m, file=sys.stderr))
     res["workflow_s"] = time.perf_counter() - t0
     run = load_run(run_dir)
-    nominal = sata.simulate(seed=1, quick=True, objects=list(objects))  # recalibrate re-simulates with seed + 1
-    params, _ = sysid.finetune(run, nominal, epochs=3, seed=0)
+    nominal = sata.simulate(seed=seed + 1, quick=True, objects=list(objects))  # recalibrate's re-simulation seed
+    params, _ = sysid.finetune(run, nominal, epochs=len(res["finetune"]), seed=0)
     control = evaluate(Run(run.model, params, run.normalizer, run.config), ds.select(res["eval_trials"]), "repeat")
     res["control_nominal"] = {k: control[k] for k in res["after"]}
+    truth = ds.meta["repeat_plant"]
+    fitted = res["plant"]
+    res["fit_error_se"] = {k: (v - truth[k]) / fitted["stderr"][k] for k, v in fitted["params"].items()}
     res["workdir"] = str(work)
     return res
 
@@ -254,12 +259,14 @@ def main(argv=None) -> int:
                    "parameters of the recalibration fit")
     p.add_argument("--recalibrate", action="store_true", help="run the recalibration workflow demo")
     p.add_argument("--workdir", default=None)
+    p.add_argument("--seed", type=int, default=0, help="protocol seed of the recalibration demo")
     p.add_argument("--central", default="1e-2,3e-3,1e-3", help="central-difference steps (comma list)")
     p.add_argument("--forward", default="1e-2,3e-3,1e-3,3e-4", help="forward-difference steps (comma list)")
     args = p.parse_args(argv)
     if args.recalibrate:
-        res = recalibration_demo(args.workdir)
-        keys = ("before", "after", "control_nominal", "overrides", "fit_trials", "workflow_s", "workdir")
+        res = recalibration_demo(args.workdir, seed=args.seed)
+        keys = ("before", "after", "control_nominal", "overrides", "fit_error_se", "fit_trials", "workflow_s",
+                "workdir")
         print(json.dumps({k: res[k] for k in keys}, indent=1))
         return 0
     steps = lambda v: tuple(float(x) for x in v.split(",") if x)

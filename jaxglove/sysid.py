@@ -1224,7 +1224,7 @@ def recalibration_params(protocol: str) -> tuple[str, ...]:
 FINETUNE_LR_SCALE = 0.3
 
 
-def finetune(run, dataset, *, epochs: int = 3, learning_rate: float | None = None, seed: int = 0,
+def finetune(run, dataset, *, epochs: int = 10, learning_rate: float | None = None, seed: int = 0,
              progress_fn: Callable[[int, dict], None] | None = None):
   """Continue training a loaded run on the ``train`` split of ``dataset`` (impure host loop).
 
@@ -1287,7 +1287,7 @@ def recalibrate(
     *,
     trials: int = 3,
     names: Sequence[str] | None = None,
-    epochs: int = 3,
+    epochs: int = 10,
     learning_rate: float | None = None,
     max_iter: int = 15,
     starts: int = 1,
@@ -1317,7 +1317,7 @@ def recalibrate(
     max_iter, starts: plant fit.
     scale: residual scale of the plant fit (`build_problem`; ``"sensor"``: the data's sensor-noise
       model, ``dataset.meta["plant"]``; ``"std"`` or ``"noise"`` for data without one).
-    seed: seed of the re-simulation and fine-tuning.
+    seed: seed of the fine-tuning; the re-simulation uses the data's protocol seed + 1 + ``seed``.
     quick, objects: of the re-simulation.
     out: directory for ``result.json``, ``fit.png`` and ``run/`` (the fine-tuned run).
     progress: ``progress(message)``.
@@ -1356,7 +1356,9 @@ def recalibrate(
     known = dataset.meta.get("objects")
     objects = list(known) if isinstance(known, dict) else None
   say(f"re-simulating the {dataset.protocol} protocol (quick={quick}) with the fitted plant")
-  sim = mod.simulate(seed=seed + 1, quick=quick, objects=objects, plant_overrides=overrides)
+  # other draws than the recorded data's (hand stiffness, placement, noise): new trials, not a replay
+  sim_seed = int(dataset.meta.get("seed", 0)) + 1 + seed
+  sim = mod.simulate(seed=sim_seed, quick=quick, objects=objects, plant_overrides=overrides)
   say(f"fine-tuning {run.model.name} for {epochs} epochs")
   params, history = finetune(run, sim, epochs=epochs, learning_rate=learning_rate, seed=seed,
                              progress_fn=lambda e, r: say(f"  epoch {e}: train {r['train_loss']:.4g}, val {r['val_loss']:.4g}"))

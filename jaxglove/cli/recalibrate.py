@@ -24,7 +24,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", required=True, metavar="OUT", help="output directory")
     p.add_argument("--trials", type=int, default=3, metavar="N", help="repeat trials for the plant fit (default 3)")
     p.add_argument("--fit", default=None, metavar="NAMES", help="plant parameters (default: the re-assembly ones)")
-    p.add_argument("--epochs", type=int, default=3, help="fine-tuning epochs (default 3)")
+    p.add_argument("--epochs", type=int, default=10, help="fine-tuning epochs (default 10)")
     p.add_argument("--learning-rate", type=float, default=None, help="fine-tuning step size (default 0.3 x the run's)")
     p.add_argument("--max-iter", type=int, default=15, help="plant-fit iterations (default 15)")
     p.add_argument("--starts", type=int, default=1, metavar="K", help="vmapped starting points of the plant fit (default 1)")
