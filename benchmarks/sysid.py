@@ -18,8 +18,8 @@ forward-mode rollout).
 
 Run: ``python -m benchmarks.sysid [--full]`` or ``python -m benchmarks.run --suite sysid``.
 
-Also ``python -m benchmarks.sysid --recalibrate``: the recalibration workflow end to end on quick
-SATA data (simulate, train a small LSTM, `jaxglove.sysid.recalibrate`, and the control fine-tuned on
+Also ``python -m benchmarks.sysid --recalibrate [--protocol bt] [--seed S]``: the recalibration
+workflow end to end on quick SATA (or BT) data (simulate, train a small LSTM, `jaxglove.sysid.recalibrate`, and the control fine-tuned on
 the nominal plant), printing RMSE before/after.
 """
 
@@ -212,35 +212,45 @@ def _row(ex, fd, method, target, ds, truth, names, tag) -> dict:
     return row
 
 
-def recalibration_demo(workdir: str | None = None, epochs_train: int = 30, objects=("O2", "O4", "O6"),
-                       seed: int = 0) -> dict:
-    """The recalibration workflow of docs/sysid.md on quick SATA data (slow: minutes).
+#: The estimator the recalibration demo trains per protocol (small: the demo times the workflow).
+DEMO_MODELS = {
+    "sata": {"name": "lstm", "hidden_size": 32, "num_layers": 1, "window": 40, "num_features": 7},
+    "bt": {"name": "bt_lstm", "hidden_size": 32, "num_layers": 1, "window": 40, "num_features": 8, "bending_index": 6},
+}
+#: Objects of the demo's quick data per protocol (None: all).
+DEMO_OBJECTS = {"sata": ("O2", "O4", "O6"), "bt": None}
 
-    Simulate (protocol seed ``seed``), train a 1 x 32 LSTM for ``epochs_train`` epochs,
-    `jaxglove.sysid.recalibrate` with its defaults (3 fit trials), and the control: the same
-    fine-tuning on the *nominal* plant re-simulated with the same seed, evaluated on the same
-    held-out repeat trials.
+
+def recalibration_demo(workdir: str | None = None, epochs_train: int = 30, protocol: str = "sata",
+                       seed: int = 0) -> dict:
+    """The recalibration workflow of docs/sysid.md on quick protocol data (slow: minutes).
+
+    Simulate (protocol seed ``seed``; SATA: O2, O4, O6, BT: all sizes), train a small estimator
+    (`DEMO_MODELS`) for ``epochs_train`` epochs, `jaxglove.sysid.recalibrate` with its defaults (3
+    fit trials), and the control: the same fine-tuning on the *nominal* plant re-simulated with the
+    same seed, evaluated on the same held-out repeat trials.
     """
     from jaxglove import sysid
-    from jaxglove.data import dataset
-    from jaxglove.data.protocols import sata
+    from jaxglove.data import dataset, protocols
     from jaxglove.train import evaluate, load_run, train
     from jaxglove.train.evaluation import Run
 
+    mod = protocols.get_protocol(protocol)
+    objects = DEMO_OBJECTS[protocol]
+    objects = list(objects) if objects else None
     work = Path(workdir or tempfile.mkdtemp(prefix="jaxglove_recal_"))
     data_dir = work / "data"
     if not (data_dir / "dataset.json").is_file():
-        dataset.save(sata.simulate(seed=seed, quick=True, objects=list(objects)), data_dir)
+        dataset.save(mod.simulate(seed=seed, quick=True, objects=objects), data_dir)
     ds = dataset.load(data_dir)
     run_dir = work / "run"
     if not (run_dir / "run.json").is_file():
-        train(ds, model={"name": "lstm", "hidden_size": 32, "num_layers": 1, "window": 40, "num_features": 7},
-              epochs=epochs_train, run_dir=run_dir, stride=2)
+        train(ds, model=DEMO_MODELS[protocol], epochs=epochs_train, run_dir=run_dir, stride=2)
     t0 = time.perf_counter()
     res = sysid.recalibrate(run_dir, ds, trials=3, out=work / "recal", progress=lambda m: print(m, file=sys.stderr))
     res["workflow_s"] = time.perf_counter() - t0
     run = load_run(run_dir)
-    nominal = sata.simulate(seed=seed + 1, quick=True, objects=list(objects))  # recalibrate's re-simulation seed
+    nominal = mod.simulate(seed=seed + 1, quick=True, objects=objects)  # recalibrate's re-simulation seed
     params, _ = sysid.finetune(run, nominal, epochs=len(res["finetune"]), seed=0)
     control = evaluate(Run(run.model, params, run.normalizer, run.config), ds.select(res["eval_trials"]), "repeat")
     res["control_nominal"] = {k: control[k] for k in res["after"]}
@@ -260,11 +270,12 @@ def main(argv=None) -> int:
     p.add_argument("--recalibrate", action="store_true", help="run the recalibration workflow demo")
     p.add_argument("--workdir", default=None)
     p.add_argument("--seed", type=int, default=0, help="protocol seed of the recalibration demo")
+    p.add_argument("--protocol", default="sata", choices=("sata", "bt"), help="protocol of the recalibration demo")
     p.add_argument("--central", default="1e-2,3e-3,1e-3", help="central-difference steps (comma list)")
     p.add_argument("--forward", default="1e-2,3e-3,1e-3,3e-4", help="forward-difference steps (comma list)")
     args = p.parse_args(argv)
     if args.recalibrate:
-        res = recalibration_demo(args.workdir, seed=args.seed)
+        res = recalibration_demo(args.workdir, protocol=args.protocol, seed=args.seed)
         keys = ("before", "after", "control_nominal", "overrides", "fit_error_se", "fit_trials", "workflow_s",
                 "workdir")
         print(json.dumps({k: res[k] for k in keys}, indent=1))
