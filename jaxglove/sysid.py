@@ -1209,6 +1209,25 @@ RECALIBRATION_PARAMS = ("theta_offset", "flex_slack", "ext_slack", "flex_tension
                         "ext_tension_offset", "flex_tension_gain", "ext_tension_gain", "force_offset")
 
 
+#: Sensor calibrations: they scale or shift a reading and leave the plant's motion alone.
+SENSOR_CALIBRATION = ("flex_tension_gain", "flex_tension_offset", "ext_tension_gain", "ext_tension_offset",
+                      "force_gain", "force_offset", "force_nonlinearity")
+
+
+def fit_stages(names: Sequence[str]) -> list[tuple[str, ...]]:
+  """The stages of a staged fit: the plant's own parameters first, then all of ``names``.
+
+  Fitted together from a distant start, the sensor calibrations absorb the plant's errors (a low
+  sheath angle against a load-cell offset, say) and lead LM into a wrong valley (docs/sysid.md, BT
+  recalibration: cost 4535 against 2097 at the truth). With the calibrations held at their start
+  the plant's motion parameters are fitted first; the second stage then refines everything.
+  A single stage when ``names`` hold only one kind.
+  """
+  names = tuple(names)
+  plant = tuple(n for n in names if n not in SENSOR_CALIBRATION)
+  return [plant, names] if 0 < len(plant) < len(names) else [names]
+
+
 def recalibration_params(protocol: str) -> tuple[str, ...]:
   """The parameters ``recalibrate`` fits by default: the protocol's ``REPEAT_PERTURBATION`` names."""
   from jaxglove.data import protocols
@@ -1281,6 +1300,15 @@ def finetune(run, dataset, *, epochs: int = 10, learning_rate: float | None = No
   return best, history
 
 
+def check_recalibrate_out(out: str | Path | None) -> None:
+  """Raise before any work if ``out/run`` (where `recalibrate` writes the fine-tuned run) is taken."""
+  if out is None:
+    return
+  target = Path(out) / "run"
+  if target.exists() and (not target.is_dir() or any(target.iterdir())):
+    raise JaxgloveError(f"{target}: already exists (the fine-tuned run goes there); choose another --out")
+
+
 def recalibrate(
     run_dir: str | Path,
     dataset,
@@ -1289,9 +1317,10 @@ def recalibrate(
     names: Sequence[str] | None = None,
     epochs: int = 10,
     learning_rate: float | None = None,
-    max_iter: int = 15,
+    max_iter: int = 30,
     starts: int = 1,
     scale: str = "sensor",
+    staged: bool = True,
     seed: int = 0,
     quick: bool | None = None,
     objects: Sequence[str] | None = None,
@@ -1301,7 +1330,7 @@ def recalibrate(
   """Recalibrate a trained estimator to a re-assembled glove (impure driver: files, simulation).
 
   1. Fit the plant (`fit`, ``names`` default `recalibration_params`) to ``trials`` trials of the
-     ``repeat`` split (evenly spaced over its objects);
+     ``repeat`` split (evenly spaced over its objects), in the stages of `fit_stages` (``staged``);
   2. re-simulate the training protocol (``protocols.<p>.simulate``) with the fitted glove parameters
      as ``plant_overrides`` (``quick`` and ``objects`` default to the dataset's);
   3. fine-tune the run's estimator on the re-simulated ``train`` split (`finetune`);
@@ -1314,7 +1343,8 @@ def recalibrate(
     trials: repeat trials used for the plant fit.
     names: plant parameters to fit.
     epochs, learning_rate: fine-tuning.
-    max_iter, starts: plant fit.
+    max_iter, starts: plant fit (per stage; ``starts`` of the first stage).
+    staged: fit the plant's own parameters first, then all (`fit_stages`).
     scale: residual scale of the plant fit (`build_problem`; ``"sensor"``: the data's sensor-noise
       model, ``dataset.meta["plant"]``; ``"std"`` or ``"noise"`` for data without one).
     seed: seed of the fine-tuning; the re-simulation uses the data's protocol seed + 1 + ``seed``.
@@ -1324,13 +1354,15 @@ def recalibrate(
 
   Returns:
     JSON-ready dict: ``before``, ``after`` (metrics on the held-out repeat trials), ``plant`` (the
-    fit), ``overrides``, ``fit_trials``, ``eval_trials``, ``finetune`` (history), ``time_s``.
+    last stage's fit), ``stages`` (names, cost, iterations of each), ``overrides``, ``fit_trials``,
+    ``eval_trials``, ``finetune`` (history), ``time_s``.
   """
   from jaxglove.data import protocols
   from jaxglove.train import evaluate, load_run
   from jaxglove.train.evaluation import Run
 
   t0 = time.perf_counter()
+  check_recalibrate_out(out)
   say = progress or (lambda m: None)
   run = load_run(run_dir)
   if run.config.protocol != dataset.protocol:
@@ -1347,7 +1379,13 @@ def recalibrate(
   before = evaluate(run, held_out, "repeat")
   names = tuple(names or recalibration_params(dataset.protocol))
   say(f"fitting {', '.join(names)} on repeat trials {fit_ids}")
-  res = fit(dataset, names, fit_ids, max_iter=max_iter, starts=starts, seed=seed, scale=scale)
+  init, stages = None, []
+  for stage in (fit_stages(names) if staged else [names]):
+    say(f"  stage {len(stages) + 1}: {', '.join(stage)}")
+    res = fit(dataset, stage, fit_ids, max_iter=max_iter, starts=starts if not stages else 1, seed=seed,
+              scale=scale, init=init)
+    init = dict(res.params)
+    stages.append({"names": list(stage), "cost": res.cost, "iterations": res.iterations})
   overrides = res.plant_overrides()
   mod = protocols.get_protocol(dataset.protocol)
   if quick is None:
@@ -1369,6 +1407,7 @@ def recalibrate(
       "before": {k: before[k] for k in keys},
       "after": {k: after[k] for k in keys},
       "plant": res.to_json(),
+      "stages": stages,
       "overrides": overrides,
       "fit_trials": fit_ids,
       "eval_trials": eval_ids,

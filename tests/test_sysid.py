@@ -137,6 +137,10 @@ def test_cli_user_errors_exit_2(tmp_path, capsys):
   assert main(["recalibrate", str(tmp_path), "--data", str(tmp_path), "--out", str(tmp_path / "o"),
                "--starts", "0"]) == 2
   assert "--starts" in capsys.readouterr().err
+  (tmp_path / "o" / "run").mkdir(parents=True)
+  (tmp_path / "o" / "run" / "run.json").write_text("{}")
+  assert main(["recalibrate", str(tmp_path), "--data", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+  assert "already exists" in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------------------------
@@ -191,6 +195,14 @@ def test_trial_plant_reads_the_protocols_per_trial_plant():
   assert (p0["object_stiffness"], p0["hand_stiffness"]) == (2.0e4, 0.3)
   assert p1["object_stiffness"] == TRUE["object_stiffness"]
   assert p1["hand_stiffness"] == float(glove.default_params("sata").hand_stiffness)
+
+
+def test_fit_stages_put_the_plant_before_the_sensor_calibration():
+  names = sysid.recalibration_params("sata")
+  plant, both = sysid.fit_stages(names)
+  assert set(plant) == {"theta_offset", "flex_slack", "ext_slack"} and both == tuple(names)
+  assert sysid.fit_stages(["mu", "tendon_stiffness"]) == [("mu", "tendon_stiffness")]
+  assert sysid.fit_stages(["force_offset", "flex_tension_gain"]) == [("force_offset", "flex_tension_gain")]
 
 
 def test_bt_trial_inputs_from_channels():

@@ -26,11 +26,13 @@ def add_parser(subparsers) -> None:
     p.add_argument("--fit", default=None, metavar="NAMES", help="plant parameters (default: the re-assembly ones)")
     p.add_argument("--epochs", type=int, default=10, help="fine-tuning epochs (default 10)")
     p.add_argument("--learning-rate", type=float, default=None, help="fine-tuning step size (default 0.3 x the run's)")
-    p.add_argument("--max-iter", type=int, default=15, help="plant-fit iterations (default 15)")
+    p.add_argument("--max-iter", type=int, default=30, help="plant-fit iterations per stage (default 30)")
     p.add_argument("--starts", type=int, default=1, metavar="K", help="vmapped starting points of the plant fit (default 1)")
     p.add_argument("--scale", default="sensor", choices=("sensor", "std", "noise"),
                    help="residual scale of the plant fit (default sensor: the plant's sensor-noise model; see jaxglove sysid)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the re-simulation and fine-tuning")
+    p.add_argument("--single-stage", action="store_true",
+                   help="fit all parameters at once (default: the plant's own parameters first, then all)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the fine-tuning (the re-simulation: the data's + 1 + seed)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.set_defaults(func=run)
 
@@ -47,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
     from jaxglove import sysid
     from jaxglove.data import dataset
 
+    sysid.check_recalibrate_out(args.out)
     ds = dataset.load(args.data)
     quiet = args.json
 
@@ -56,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
 
     res = sysid.recalibrate(args.run_dir, ds, trials=args.trials, names=names, epochs=args.epochs,
                             learning_rate=args.learning_rate, max_iter=args.max_iter, starts=args.starts,
-                            scale=args.scale, seed=args.seed, out=args.out, progress=say)
+                            scale=args.scale, staged=not args.single_stage, seed=args.seed, out=args.out, progress=say)
     if args.json:
         print(json.dumps({k: res[k] for k in ("before", "after", "overrides", "fit_trials", "eval_trials")}))
     else:
