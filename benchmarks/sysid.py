@@ -135,21 +135,22 @@ def run(quick: bool = True, central_steps: tuple = (1e-2, 3e-3, 1e-3),
     if problem == "recalibration":
         ds, names, start, truth, trials = recalibration_problem()
     else:
-        ds, names, start, trials = (quick_dataset() if quick else full_dataset()), NAMES, START, None
+        ds, names, start = (quick_dataset() if quick else full_dataset()), NAMES, START
+        trials = list(range(ds.num_trials))
         truth = dict(TRUE)
         if not quick:
             truth["object_stiffness"] = float(np.mean([t.meta["stiffness"] for t in ds.trials]))
-    problem_ = sysid.build_problem(ds, names, trials if trials is not None else list(range(ds.num_trials)))
-    z0 = sysid.to_unconstrained(problem_, np.array([start[k] for k in names]))[None]
+    prob = sysid.build_problem(ds, names, trials)
+    z0 = sysid.to_unconstrained(prob, np.array([start[k] for k in names]))[None]
     methods = ([("exact", 1e-2, True)] + [("fd", h, True) for h in central_steps]
                + [("fd_forward", h, True) for h in forward_steps] + [("exact", 1e-2, False)])
     z = jnp.asarray(z0, jnp.float32)
-    r0 = sysid._compiled_residual()(problem_, z)
+    r0 = sysid._compiled_residual()(prob, z)
     for kind, h, lazy in methods:  # compile (one program per kind) + warm up
         if lazy:
-            sysid._compiled_jacobian(kind)(problem_, z, r0, h)
+            sysid._compiled_jacobian(kind)(prob, z, r0, h)
         else:
-            sysid._compiled(kind)(problem_, z, h)
+            sysid._compiled(kind)(prob, z, h)
     max_iter = 30 if problem == "recovery" else 60
     fit = lambda jac, h, lazy, **kw: sysid.fit(ds, names, trials, init=start, max_iter=max_iter, jacobian=jac,
                                                fd_step=h, lazy_jacobian=lazy, **kw)

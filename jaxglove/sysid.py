@@ -253,7 +253,7 @@ def trial_plant(dataset, i: int) -> dict[str, float]:
   for src in (objects.get(trial.object) if isinstance(objects, dict) else None, trial.meta):
     take(src, _OBJECT_KEYS)
     take(src, _CONTACT_KEYS)  # after ``stiffness``: a rigid object's label is not its contact stiffness
-  take(trial.meta, {n: n for n in glove.PARAMS})
+  take(trial.meta)
   take(trial.meta.get("plant"))
   return values
 
