@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.common import paired_median, jax_sync, median_time, row, torch_device, torch_sync
+from benchmarks.common import jax_sync, paired_median, row, torch_device, torch_sync
 from benchmarks.train import MODELS, _models, knobs
 
 BATCHES = (1, 8192)
@@ -54,8 +54,11 @@ def bench_infer(model: Any, batch: int, quick: bool, seed: int = 0) -> dict:
         repeats, min_time = (3, 0.0) if quick else (7, 0.5)
     warmup = 3 if batch == 1 else 1
     j_s, t_s = paired_median(
-        (lambda: predict(params, xj), jax_sync), (tfn, lambda _: torch_sync(dev)),
-        repeats=repeats, warmup=warmup, min_time=min_time,
+        (lambda: predict(params, xj), jax_sync),
+        (tfn, lambda _: torch_sync(dev)),
+        repeats=repeats,
+        warmup=warmup,
+        min_time=min_time,
     )
     note = f"B={batch}, T={model.config.window}, {knobs(model)}"
     if batch > 1:

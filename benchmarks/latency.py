@@ -28,8 +28,15 @@ BT_RATE_S = 1.0 / 125.0  # BT paper IV.G: 125 Hz on a laptop
 
 
 def _row(name, device, j_s, peer, peer_s, note=""):
-    return {"name": name, "device": device, "jaxglove_s": j_s, "peer": peer, "peer_s": peer_s,
-            "ratio": (peer_s / j_s) if (peer_s and j_s) else None, "note": note}
+    return {
+        "name": name,
+        "device": device,
+        "jaxglove_s": j_s,
+        "peer": peer,
+        "peer_s": peer_s,
+        "ratio": (peer_s / j_s) if (peer_s and j_s) else None,
+        "note": note,
+    }
 
 
 def _make_run(root: Path, model: dict) -> Path:
@@ -44,8 +51,20 @@ def _make_run(root: Path, model: dict) -> Path:
 
 
 def _latency(run_dir: Path, window: int, n: int) -> dict:
-    cmd = [sys.executable, "-m", "jaxglove", "latency", str(run_dir), "--json", "--window", str(window),
-           "-n", str(n), "--warmup", str(max(20, n // 10))]
+    cmd = [
+        sys.executable,
+        "-m",
+        "jaxglove",
+        "latency",
+        str(run_dir),
+        "--json",
+        "--window",
+        str(window),
+        "-n",
+        str(n),
+        "--warmup",
+        str(max(20, n // 10)),
+    ]
     out = subprocess.run(cmd, capture_output=True, text=True, check=True)
     return json.loads(out.stdout)
 
@@ -63,8 +82,9 @@ def _torch_s(run_dir: Path, window: int, n: int) -> float | None:
     model, params, _, _ = load_run(run_dir)
     torch.set_num_threads(1)
     mod = torch_ref.build(model.name, model.config).from_jax(params).eval()
-    x = torch.from_numpy(np.random.default_rng(0).standard_normal((1, window, model.config.num_features),
-                                                                  dtype=np.float32))
+    x = torch.from_numpy(
+        np.random.default_rng(0).standard_normal((1, window, model.config.num_features), dtype=np.float32)
+    )
     ts = []
     with torch.inference_mode():
         for i in range(n + 20):
@@ -80,8 +100,10 @@ def run(quick: bool) -> list[dict]:
     from jaxglove.realtime import cpu_name
 
     n = 300 if quick else 3000
-    cases = [("sata_lstm", {"name": "sata_lstm"}, (40,) if quick else (20, 40, 60)),
-             ("bt_lstm", {"name": "bt_lstm"}, (40,))]
+    cases = [
+        ("sata_lstm", {"name": "sata_lstm"}, (40,) if quick else (20, 40, 60)),
+        ("bt_lstm", {"name": "bt_lstm"}, (40,)),
+    ]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name, model, windows in cases:
@@ -90,17 +112,37 @@ def run(quick: bool) -> list[dict]:
                 lat = _latency(run_dir, t, n)
                 j_s = lat["p50_ms"] / 1e3
                 dev = f"cpu: {cpu_name()}, 1 core pinned (of {os.cpu_count()})"
-                note = (f"T={t}, p99 {lat['p99_ms']:.3f} ms, unroll {lat['unroll']}, compile {lat['compile_s']:.1f} s, "
-                        f"load average {os.getloadavg()[0]:.1f}, untrained paper-size params")
+                note = (
+                    f"T={t}, p99 {lat['p99_ms']:.3f} ms, unroll {lat['unroll']}, compile {lat['compile_s']:.1f} s, "
+                    f"load average {os.getloadavg()[0]:.1f}, untrained paper-size params"
+                )
                 if name == "sata_lstm" and t in PAPER_S:
-                    rows.append(_row(f"latency/{name}/T{t}", dev, j_s, "paper: SATA Titan RTX (reported, constant)",
-                                     PAPER_S[t], note))
+                    rows.append(
+                        _row(
+                            f"latency/{name}/T{t}",
+                            dev,
+                            j_s,
+                            "paper: SATA Titan RTX (reported, constant)",
+                            PAPER_S[t],
+                            note,
+                        )
+                    )
                 if name == "bt_lstm":
-                    rows.append(_row(f"latency/{name}/T{t}", dev, j_s, "paper: BT 125 Hz laptop (reported period)",
-                                     BT_RATE_S, note))
+                    rows.append(
+                        _row(
+                            f"latency/{name}/T{t}",
+                            dev,
+                            j_s,
+                            "paper: BT 125 Hz laptop (reported period)",
+                            BT_RATE_S,
+                            note,
+                        )
+                    )
                 t_s = _torch_s(run_dir, t, n // 3)
                 if t_s is not None:
-                    rows.append(_row(f"latency_torch/{name}/T{t}", dev, j_s, "torch eager, 1 thread, batch 1", t_s, note))
+                    rows.append(
+                        _row(f"latency_torch/{name}/T{t}", dev, j_s, "torch eager, 1 thread, batch 1", t_s, note)
+                    )
     return rows
 
 

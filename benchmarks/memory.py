@@ -49,7 +49,11 @@ def full_sata_like(seed: int = 0):
     s = FULL_SATA
     plan = []
     for o in range(s["objects"]):
-        plan += [(f"O{o + 1}", "train")] * s["train"] + [(f"O{o + 1}", "test")] * s["test"] + [(f"O{o + 1}", "repeat")] * s["repeat"]
+        plan += (
+            [(f"O{o + 1}", "train")] * s["train"]
+            + [(f"O{o + 1}", "test")] * s["test"]
+            + [(f"O{o + 1}", "repeat")] * s["repeat"]
+        )
     for d in range(s["daily_objects"]):
         plan += [(f"D{d + 1}", "daily")] * s["daily"]
     n = len(plan) * s["length"]
@@ -61,8 +65,19 @@ def full_sata_like(seed: int = 0):
     offsets = np.arange(len(plan) + 1, dtype=np.int64) * s["length"]
     time_ = np.tile(np.arange(s["length"]) / 100.0, len(plan))
     names = ("ext_tension_middle", "ext_tension_index", "flex_tension", "encoder", "current", "d_encoder", "d_current")
-    return Dataset("sata", 100.0, names, ("force", "stiffness"), {"force": "N", "stiffness": "N/m"}, x, y, time_, offsets,
-                   tuple(Trial(o, sp, {}) for o, sp in plan), {"source": "synthetic-full-sata-shape"})
+    return Dataset(
+        "sata",
+        100.0,
+        names,
+        ("force", "stiffness"),
+        {"force": "N", "stiffness": "N/m"},
+        x,
+        y,
+        time_,
+        offsets,
+        tuple(Trial(o, sp, {}) for o, sp in plan),
+        {"source": "synthetic-full-sata-shape"},
+    )
 
 
 def run(model: str = "sata_lstm", epochs: int = 1, stride: int = 1, data: str | None = None, seed: int = 0) -> dict:

@@ -17,7 +17,8 @@ import glob
 import json
 import tempfile
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -57,8 +58,12 @@ def kernel_profile(fn: Callable[[], Any], calls: int = 5, top: int = 15) -> dict
                     cnt[ev.name] += 1
     busy = sum(tot.values()) / calls
     order = sorted(tot, key=tot.get, reverse=True)[:top]
-    return {"wall_s": wall, "busy_s": busy, "kernels": sum(cnt.values()) / calls,
-            "top": [[k[:90], cnt[k] / calls, tot[k] / calls] for k in order]}
+    return {
+        "wall_s": wall,
+        "busy_s": busy,
+        "kernels": sum(cnt.values()) / calls,
+        "top": [[k[:90], cnt[k] / calls, tot[k] / calls] for k in order],
+    }
 
 
 def _infer(name: str, batch: int) -> Callable[[], Any]:
@@ -67,8 +72,11 @@ def _infer(name: str, batch: int) -> Callable[[], Any]:
 
     (model,) = _models((name,))
     params = model.init(jax.random.key(0))
-    x = jnp.asarray(np.random.default_rng(0).standard_normal((batch, model.config.window, model.config.num_features),
-                                                            dtype=np.float32))
+    x = jnp.asarray(
+        np.random.default_rng(0).standard_normal(
+            (batch, model.config.window, model.config.num_features), dtype=np.float32
+        )
+    )
     predict = jax_predict(model)
 
     def call():
@@ -114,11 +122,19 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--json", default=None, help="also write the result here")
     ap.add_argument("--hlo", default=None, help="infer: write the compiled program's HLO text here")
     args = ap.parse_args(argv)
-    fn = {"infer": lambda: _infer(args.model, args.batch), "train": lambda: _train(args.model), "sweep": _sweep}[args.program]()
-    out = {"program": args.program, "model": args.model, "device": str(jax.devices()[0].device_kind),
-           **kernel_profile(fn, args.calls)}
-    print(f"{args.program} {args.model}: wall {out['wall_s'] * 1e3:.3f} ms, busy {out['busy_s'] * 1e3:.3f} ms, "
-          f"{out['kernels']:.0f} kernels per call")
+    fn = {"infer": lambda: _infer(args.model, args.batch), "train": lambda: _train(args.model), "sweep": _sweep}[
+        args.program
+    ]()
+    out = {
+        "program": args.program,
+        "model": args.model,
+        "device": str(jax.devices()[0].device_kind),
+        **kernel_profile(fn, args.calls),
+    }
+    print(
+        f"{args.program} {args.model}: wall {out['wall_s'] * 1e3:.3f} ms, busy {out['busy_s'] * 1e3:.3f} ms, "
+        f"{out['kernels']:.0f} kernels per call"
+    )
     for name, n, s in out["top"]:
         print(f"  {s * 1e3:9.3f} ms  {n:7.0f}x  {name}")
     if args.hlo and hasattr(fn, "hlo"):

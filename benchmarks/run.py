@@ -54,11 +54,17 @@ def run_suites(suites: list[str], quick: bool, on_rows=None) -> list[dict]:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.run", description=__doc__.splitlines()[0])
-    p.add_argument("--suite", default=",".join(SUITES), help=f"comma-separated suites, modules benchmarks/<suite>.py (default: {','.join(SUITES)})")
+    p.add_argument(
+        "--suite",
+        default=",".join(SUITES),
+        help=f"comma-separated suites, modules benchmarks/<suite>.py (default: {','.join(SUITES)})",
+    )
     p.add_argument("--quick", action="store_true", help="small repeats; epochs timed in part and extrapolated")
     p.add_argument("--json", metavar="OUT.json", help="write the rows here")
     p.add_argument(
-        "--threads", type=int, default=None,
+        "--threads",
+        type=int,
+        default=None,
         help="CPU threads for both jax and torch (1: single-threaded XLA and torch; default: each framework's own)",
     )
     args = p.parse_args(argv)
@@ -74,6 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     from benchmarks.common import device_name, markdown_table
 
     print(f"[run] device: {device_name()}; quick={args.quick}; threads={args.threads or 'default'}", file=sys.stderr)
+
     def write(rows: list[dict]) -> None:
         if args.json:
             with open(args.json, "w") as f:

@@ -36,13 +36,15 @@ def _setup(n_members: int, hidden: int, steps: int):
     length = 200
     per_trial = length - WINDOW + 1
     n_trials = -(-n_win // per_trial)
-    ds = synthetic_dataset(n_objects=1, trials_per_object=n_trials, test_per_object=0, length=length, seed=0,
-                           with_stiffness=False)
+    ds = synthetic_dataset(
+        n_objects=1, trials_per_object=n_trials, test_per_object=0, length=length, seed=0, with_stiffness=False
+    )
     ends = windows.window_ends(ds.offsets, np.arange(n_trials), WINDOW)[:n_win]
     nz = windows.Normalizer.fit(ds.x, ds.y)
     # Both sides with the environment's speed knobs (as in the train suite).
-    model = get_model("lstm", hidden_size=hidden, num_layers=2, window=WINDOW, num_features=ds.x.shape[1],
-                      **knob_overrides("lstm"))
+    model = get_model(
+        "lstm", hidden_size=hidden, num_layers=2, window=WINDOW, num_features=ds.x.shape[1], **knob_overrides("lstm")
+    )
     seeds = np.arange(n_members, dtype=np.int32)
     lrs = np.asarray([1e-3, 3e-3][: max(1, min(2, n_members))] * n_members, np.float32)[:n_members]
     return ds, ends, nz, model, seeds, lrs, Hyper, Norm, init_key, make_epoch_fn, optimizer
@@ -56,10 +58,19 @@ def sweep_epoch_fn(ds, ends, nz, model, seeds, lrs, Hyper, Norm, width=None):
     m = len(seeds)
     x, y = jnp.asarray(ds.x), jnp.asarray(ds.y)
     fns = sweep_fns(model.name, model.config, BATCH, WINDOW, False, width)
-    hyper = Hyper(jnp.asarray(seeds), jnp.asarray(lrs), jnp.full((m,), 1e-5, jnp.float32), jnp.zeros((m,), jnp.float32),
-                  jnp.ones((m, 1), jnp.float32))
-    norm = Norm(*(jnp.broadcast_to(jnp.asarray(getattr(nz, k)), (m,) + getattr(nz, k).shape)
-                  for k in ("x_mean", "x_std", "y_mean", "y_std")))
+    hyper = Hyper(
+        jnp.asarray(seeds),
+        jnp.asarray(lrs),
+        jnp.full((m,), 1e-5, jnp.float32),
+        jnp.zeros((m,), jnp.float32),
+        jnp.ones((m, 1), jnp.float32),
+    )
+    norm = Norm(
+        *(
+            jnp.broadcast_to(jnp.asarray(getattr(nz, k)), (m,) + getattr(nz, k).shape)
+            for k in ("x_mean", "x_std", "y_mean", "y_std")
+        )
+    )
     ends_m = jnp.broadcast_to(jnp.asarray(ends, jnp.int32), (m, len(ends)))
     state = {"p": fns.init(hyper.seed), "e": 0}
 
@@ -79,7 +90,10 @@ def _bench(n_members: int, hidden: int, steps: int, repeats: int, width=None) ->
     sweep_epoch, fns = sweep_epoch_fn(ds, ends, nz, model, seeds, lrs, Hyper, Norm, width)
 
     # peer: the training engineer's epoch, one member after another (one compile per distinct lr)
-    epoch_fns = {float(lr): make_epoch_fn(model, optimizer(float(lr), 1e-5), BATCH, WINDOW, 0.0, (1.0,)) for lr in set(lrs.tolist())}
+    epoch_fns = {
+        float(lr): make_epoch_fn(model, optimizer(float(lr), 1e-5), BATCH, WINDOW, 0.0, (1.0,))
+        for lr in set(lrs.tolist())
+    }
     from jaxglove.train.loop import epoch_key
 
     seq = []
@@ -96,8 +110,13 @@ def _bench(n_members: int, hidden: int, steps: int, repeats: int, width=None) ->
         return out
 
     t_sweep, t_seq = paired_median((sweep_epoch, jax_sync), (sequential_epochs, jax_sync), repeats=repeats, warmup=1)
-    return {"jaxglove_s": t_sweep, "peer_s": t_seq, "vmap_width": fns.width or n_members, "unroll": model.config.unroll,
-            "schedule": model.config.schedule}
+    return {
+        "jaxglove_s": t_sweep,
+        "peer_s": t_seq,
+        "vmap_width": fns.width or n_members,
+        "unroll": model.config.unroll,
+        "schedule": model.config.schedule,
+    }
 
 
 def run(quick: bool) -> list[dict]:
@@ -106,9 +125,19 @@ def run(quick: bool) -> list[dict]:
 
     n, hidden, steps, repeats = (8, 32, 16, 5) if quick else (32, 100, 64, 5)
     r = _bench(n, hidden, steps, repeats, default_width())
-    return [row(f"sweep_n{n}/lstm", r["jaxglove_s"], "sequential", r["peer_s"], members=n,
-                model=f"lstm 2x{hidden}, T={WINDOW}, B={BATCH}, unroll {r['unroll']}, {r['schedule']}", steps_per_epoch=steps, vmap_width=r["vmap_width"],
-                note="seconds per epoch of all members")]
+    return [
+        row(
+            f"sweep_n{n}/lstm",
+            r["jaxglove_s"],
+            "sequential",
+            r["peer_s"],
+            members=n,
+            model=f"lstm 2x{hidden}, T={WINDOW}, B={BATCH}, unroll {r['unroll']}, {r['schedule']}",
+            steps_per_epoch=steps,
+            vmap_width=r["vmap_width"],
+            note="seconds per epoch of all members",
+        )
+    ]
 
 
 if __name__ == "__main__":

@@ -75,14 +75,22 @@ def quick_dataset(seed: int = 0):
     n = drives.sata_grasp_command(100.0, **TIMING).shape[0]
     nt = len(THETAS)
     chans = sysid.RESIDUAL_CHANNELS["sata"]
-    trials = tuple(Trial("O4", "train", {"stiffness": TRUE["object_stiffness"], "span": 0.05, "theta": th})
-                   for th in THETAS)
-    skel = Dataset(protocol="sata", rate_hz=100.0, input_names=chans[:-1], target_names=("force",),
-                   units={c: ("A" if c == "current" else "m" if c == "encoder" else "N") for c in chans},
-                   x=np.zeros((n * nt, 5), np.float32), y=np.zeros((n * nt, 1), np.float32),
-                   time=np.tile(np.arange(n) / 100.0, nt), offsets=np.arange(nt + 1, dtype=np.int64) * n,
-                   trials=trials, meta={"trial_timing_s": dict(TIMING),
-                                        "command": {"pull_m": 0.094, "ext_release_m": 0.02}, "plant": PLANT})
+    trials = tuple(
+        Trial("O4", "train", {"stiffness": TRUE["object_stiffness"], "span": 0.05, "theta": th}) for th in THETAS
+    )
+    skel = Dataset(
+        protocol="sata",
+        rate_hz=100.0,
+        input_names=chans[:-1],
+        target_names=("force",),
+        units={c: ("A" if c == "current" else "m" if c == "encoder" else "N") for c in chans},
+        x=np.zeros((n * nt, 5), np.float32),
+        y=np.zeros((n * nt, 1), np.float32),
+        time=np.tile(np.arange(n) / 100.0, nt),
+        offsets=np.arange(nt + 1, dtype=np.int64) * n,
+        trials=trials,
+        meta={"trial_timing_s": dict(TIMING), "command": {"pull_m": 0.094, "ext_release_m": 0.02}, "plant": PLANT},
+    )
     gen = sysid.build_problem(skel, NAMES, list(range(nt)), scale={c: 1.0 for c in chans})
     z = sysid.to_unconstrained(gen, np.array([TRUE[k] for k in NAMES]))
     r, _ = sysid._compiled("exact")(gen, jnp.asarray(z[None], jnp.float32))
@@ -95,8 +103,12 @@ def full_dataset(seed: int = 0):
     """4 train trials of O4 from the SATA protocol (quick) with the known parameters."""
     from jaxglove.data.protocols import sata
 
-    ds = sata.simulate(seed=seed, quick=True, objects=["O4"],
-                       plant_overrides={**PLANT, **{k: v for k, v in TRUE.items() if k != "object_stiffness"}})
+    ds = sata.simulate(
+        seed=seed,
+        quick=True,
+        objects=["O4"],
+        plant_overrides={**PLANT, **{k: v for k, v in TRUE.items() if k != "object_stiffness"}},
+    )
     return ds.select(ds.trial_indices("train")[:4])
 
 
@@ -119,8 +131,12 @@ def recalibration_problem(seed: int = 0):
     return ds, names, start, dict(ds.meta["repeat_plant"]), sysid.select_trials(ds, 3, split="repeat")
 
 
-def run(quick: bool = True, central_steps: tuple = (1e-2, 3e-3, 1e-3),
-        forward_steps: tuple = (1e-2, 3e-3, 1e-3, 3e-4), problem: str = "recovery") -> list[dict]:
+def run(
+    quick: bool = True,
+    central_steps: tuple = (1e-2, 3e-3, 1e-3),
+    forward_steps: tuple = (1e-2, 3e-3, 1e-3, 3e-4),
+    problem: str = "recovery",
+) -> list[dict]:
     """Rows ``sysid/lm_exact_vs_fd[_forward]_h``: the whole fit (std prefit + weighted fit) to the same cost.
 
     One row per finite-difference scheme and step (logistic coordinates: central differences with
@@ -142,8 +158,12 @@ def run(quick: bool = True, central_steps: tuple = (1e-2, 3e-3, 1e-3),
             truth["object_stiffness"] = float(np.mean([t.meta["stiffness"] for t in ds.trials]))
     prob = sysid.build_problem(ds, names, trials)
     z0 = sysid.to_unconstrained(prob, np.array([start[k] for k in names]))[None]
-    methods = ([("exact", 1e-2, True)] + [("fd", h, True) for h in central_steps]
-               + [("fd_forward", h, True) for h in forward_steps] + [("exact", 1e-2, False)])
+    methods = (
+        [("exact", 1e-2, True)]
+        + [("fd", h, True) for h in central_steps]
+        + [("fd_forward", h, True) for h in forward_steps]
+        + [("exact", 1e-2, False)]
+    )
     z = jnp.asarray(z0, jnp.float32)
     r0 = sysid._compiled_residual()(prob, z)
     for kind, h, lazy in methods:  # compile (one program per kind) + warm up
@@ -152,8 +172,9 @@ def run(quick: bool = True, central_steps: tuple = (1e-2, 3e-3, 1e-3),
         else:
             sysid._compiled(kind)(prob, z, h)
     max_iter = 30 if problem == "recovery" else 60
-    fit = lambda jac, h, lazy, **kw: sysid.fit(ds, names, trials, init=start, max_iter=max_iter, jacobian=jac,
-                                               fd_step=h, lazy_jacobian=lazy, **kw)
+    fit = lambda jac, h, lazy, **kw: sysid.fit(
+        ds, names, trials, init=start, max_iter=max_iter, jacobian=jac, fd_step=h, lazy_jacobian=lazy, **kw
+    )
     ref = fit("exact", 1e-2, True, ftol=1e-7)
     target = ref.cost * (1 + 1e-3)
     timed = {}
@@ -175,8 +196,7 @@ def _row(ex, fd, method, target, ds, truth, names, tag) -> dict:
     width = {"fd": 2 * len(names), "fd_forward": len(names), "exact": 1}[kind]  # rollouts per Jacobian
     scheme = {"fd": "central", "fd_forward": "forward", "exact": "exact (eager Jacobians)"}[kind]
     row = {
-        "name": f"sysid/lm_exact_vs_{kind}" + tag + ("" if lazy else "_eager")
-        + f"_h{step:g}",
+        "name": f"sysid/lm_exact_vs_{kind}" + tag + ("" if lazy else "_eager") + f"_h{step:g}",
         "fd_scheme": scheme,
         "fd_step": step,
         "device": device_name(),
@@ -208,8 +228,10 @@ def _row(ex, fd, method, target, ds, truth, names, tag) -> dict:
         "peer_rel_error": err(fd),
         "load_average": list(os.getloadavg()),
     }
-    row["note"] = (f"LM iterations {ex.iterations} (exact) vs {fd.iterations} ({scheme}, h={step:g}) to cost "
-                   f"{target:.6g}; CPU {ex.cpu_s:.2f} s vs {fd.cpu_s:.2f} s")
+    row["note"] = (
+        f"LM iterations {ex.iterations} (exact) vs {fd.iterations} ({scheme}, h={step:g}) to cost "
+        f"{target:.6g}; CPU {ex.cpu_s:.2f} s vs {fd.cpu_s:.2f} s"
+    )
     return row
 
 
@@ -222,8 +244,9 @@ DEMO_MODELS = {
 DEMO_OBJECTS = {"sata": ("O2", "O4", "O6"), "bt": None}
 
 
-def recalibration_demo(workdir: str | None = None, epochs_train: int = 30, protocol: str = "sata",
-                       seed: int = 0) -> dict:
+def recalibration_demo(
+    workdir: str | None = None, epochs_train: int = 30, protocol: str = "sata", seed: int = 0
+) -> dict:
     """The recalibration workflow of docs/sysid.md on quick protocol data (slow: minutes).
 
     Simulate (protocol seed ``seed``; SATA: O2, O4, O6, BT: all sizes), train a small estimator
@@ -265,9 +288,13 @@ def recalibration_demo(workdir: str | None = None, epochs_train: int = 30, proto
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--full", action="store_true", help="protocol data instead of the quick trials")
-    p.add_argument("--problem", default="recovery", choices=("recovery", "recalibration"),
-                   help="recovery: the 4 parameters of the recovery test; recalibration: the 8 re-assembly "
-                   "parameters of the recalibration fit")
+    p.add_argument(
+        "--problem",
+        default="recovery",
+        choices=("recovery", "recalibration"),
+        help="recovery: the 4 parameters of the recovery test; recalibration: the 8 re-assembly "
+        "parameters of the recalibration fit",
+    )
     p.add_argument("--recalibrate", action="store_true", help="run the recalibration workflow demo")
     p.add_argument("--workdir", default=None)
     p.add_argument("--seed", type=int, default=0, help="protocol seed of the recalibration demo")
@@ -277,13 +304,22 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if args.recalibrate:
         res = recalibration_demo(args.workdir, protocol=args.protocol, seed=args.seed)
-        keys = ("before", "after", "control_nominal", "overrides", "fit_error_se", "fit_trials", "workflow_s",
-                "workdir")
+        keys = (
+            "before",
+            "after",
+            "control_nominal",
+            "overrides",
+            "fit_error_se",
+            "fit_trials",
+            "workflow_s",
+            "workdir",
+        )
         print(json.dumps({k: res[k] for k in keys}, indent=1))
         return 0
     steps = lambda v: tuple(float(x) for x in v.split(",") if x)
-    for row in run(quick=not args.full, central_steps=steps(args.central), forward_steps=steps(args.forward),
-                   problem=args.problem):
+    for row in run(
+        quick=not args.full, central_steps=steps(args.central), forward_steps=steps(args.forward), problem=args.problem
+    ):
         print(json.dumps(row, indent=1))
     return 0
 

@@ -59,7 +59,7 @@ class TorchLSTM(nn.Module):
         hs, _ = self.lstm(x)
         return self.head(hs[:, -1])
 
-    def from_jax(self, params: Any) -> "TorchLSTM":
+    def from_jax(self, params: Any) -> TorchLSTM:
         """Loads a jaxglove `LSTMRegressor`."""
         _load_lstm(self.lstm, params.lstm)
         _load_linear(self.head, params.head)
@@ -113,7 +113,7 @@ class TorchSATA(nn.Module):
         enhanced = self.attention(torch.cat([h, s_seq], -1))
         return self.head(enhanced), s_hat
 
-    def from_jax(self, params: Any) -> "TorchSATA":
+    def from_jax(self, params: Any) -> TorchSATA:
         """Loads jaxglove `SATAParams`."""
         self.stiffness.from_jax(params.stiffness)
         for lstm, layer in zip(self.force, params.force_lstm):
@@ -163,7 +163,9 @@ class BTLayer(nn.Module):
         return bt_layer(xs, bt, self.w_ih, self.w_hh, self.b_ih + self.b_hh)
 
 
-def bt_layer(xs: torch.Tensor, bt: torch.Tensor, w_ih: torch.Tensor, w_hh: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+def bt_layer(
+    xs: torch.Tensor, bt: torch.Tensor, w_ih: torch.Tensor, w_hh: torch.Tensor, b: torch.Tensor
+) -> torch.Tensor:
     """The BT-LSTM recurrence over ``xs [B, T, F]`` with ``bt [B, T]``; input projection hoisted."""
     bsz, t = xs.shape[0], xs.shape[1]
     hidden = w_hh.shape[1]
@@ -187,7 +189,11 @@ class TorchBT(nn.Module):
     """``bt_lstm``: ``L`` stacked `BTLayer` (the BT term from input column ``bend_channel``) + FC."""
 
     def __init__(
-        self, num_features: int = 8, hidden_size: int = 128, num_layers: int = 3, bend_channel: int = 6,
+        self,
+        num_features: int = 8,
+        hidden_size: int = 128,
+        num_layers: int = 3,
+        bend_channel: int = 6,
         eps: float = 1e-3,
     ):
         super().__init__()
@@ -203,7 +209,7 @@ class TorchBT(nn.Module):
             h = layer(h, bt_term(x, self.bend_channel, nn.functional.softplus(layer.rho_raw), self.eps))
         return self.head(h[:, -1])
 
-    def from_jax(self, params: Any) -> "TorchBT":
+    def from_jax(self, params: Any) -> TorchBT:
         """Loads jaxglove `BTLSTMParams` (layers ``w_ih, w_hh, b_ih, b_hh, rho_raw``, then the head)."""
         with torch.no_grad():
             for mod, layer in zip(self.layers, params.layers):
@@ -225,8 +231,12 @@ def build(name: str, config: Any = None) -> nn.Module:
         return TorchLSTM(g("num_features", f), g("hidden_size", h), g("num_layers", n), len(g("targets", ("force",))))
     if name == "sata_lstm":
         return TorchSATA(
-            g("num_features", 7), g("hidden_size", 100), g("num_layers", 2), g("stiffness_hidden_size", 100),
-            g("stiffness_num_layers", 2), g("query_size", 10),
+            g("num_features", 7),
+            g("hidden_size", 100),
+            g("num_layers", 2),
+            g("stiffness_hidden_size", 100),
+            g("stiffness_num_layers", 2),
+            g("query_size", 10),
         )
     if name == "bt_lstm":
         return TorchBT(

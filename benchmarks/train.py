@@ -18,14 +18,15 @@ import os
 import sys
 import time
 import traceback
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
-from benchmarks.common import paired_median, device_name, jax_sync, median_time, row, torch_device, torch_sync
+from benchmarks.common import jax_sync, paired_median, row, torch_device, torch_sync
 
 MODELS = ("lstm", "sata_lstm", "bt_lstm")
 BATCH = 32
@@ -244,7 +245,11 @@ def bench_step(model: Any, quick: bool, batch: int = BATCH, seed: int = 0) -> di
     xt, yt = torch.from_numpy(x).to(dev), torch.from_numpy(y).to(dev)
     repeats, min_time = (5, 0.2) if quick else (11, 0.5)
     j_s, t_s = paired_median(
-        (jfn, jax_sync), (lambda: tstep(xt, yt), lambda _: torch_sync(dev)), repeats=repeats, warmup=3, min_time=min_time
+        (jfn, jax_sync),
+        (lambda: tstep(xt, yt), lambda _: torch_sync(dev)),
+        repeats=repeats,
+        warmup=3,
+        min_time=min_time,
     )
     note = f"B={batch}, T={model.config.window}, {knobs(model)}"
     return row(f"train_step/{model.name}", j_s, "torch eager", t_s, note=note)
@@ -262,7 +267,7 @@ def _library_epoch(model: Any, opt: optax.GradientTransformation) -> Callable | 
         return fn(params, opt_state, key, X, Y, ends)
 
     epoch.lower = lambda p, s, X, Y, e, k: fn.lower(p, s, k, X, Y, e)  # type: ignore[attr-defined]
-    epoch.reorder = lambda c: (lambda p, s, X, Y, e, k: c(p, s, k, X, Y, e))  # type: ignore[attr-defined]
+    epoch.reorder = lambda c: lambda p, s, X, Y, e, k: c(p, s, k, X, Y, e)  # type: ignore[attr-defined]
     return epoch
 
 
@@ -333,8 +338,11 @@ def bench_epoch(model: Any, quick: bool, seed: int = 0) -> dict:
 def _split4(z):
     return jnp.split(z, 4, axis=-1)
 
+
 def _fwd_scan(w_hh, zx, unroll):
-    B = zx.shape[1]; H = w_hh.shape[1]
+    B = zx.shape[1]
+    H = w_hh.shape[1]
+
     def step(carry, z):
         h, c = carry
         i, f, g, o = _split4(z + h @ w_hh.T)
@@ -342,9 +350,11 @@ def _fwd_scan(w_hh, zx, unroll):
         c = f * c + i * g
         h = o * jnp.tanh(c)
         return (h, c), (h, c, jnp.concatenate([i, f, g, o], -1))
+
     z0 = jnp.zeros((B, H), zx.dtype)
     _, (hs, cs, gates) = jax.lax.scan(step, (z0, z0), zx, unroll=unroll)
     return hs, cs, gates
+
 
 def make_recurrence(unroll: int = 1):
     @jax.custom_vjp
@@ -361,6 +371,7 @@ def make_recurrence(unroll: int = 1):
         zero = jnp.zeros_like(hs[:1])
         h_prev = jnp.concatenate([zero, hs[:-1]])
         c_prev = jnp.concatenate([zero, cs[:-1]])
+
         def step(carry, inp):
             dh_next, dc_next = carry
             dh_t, c_t, c_p, gt = inp
@@ -368,8 +379,11 @@ def make_recurrence(unroll: int = 1):
             dh = dh_t + dh_next
             tc = jnp.tanh(c_t)
             dc = dc_next + dh * o * (1 - tc * tc)
-            dz = jnp.concatenate([dc * g * i * (1 - i), dc * c_p * f * (1 - f), dc * i * (1 - g * g), dh * tc * o * (1 - o)], -1)
+            dz = jnp.concatenate(
+                [dc * g * i * (1 - i), dc * c_p * f * (1 - f), dc * i * (1 - g * g), dh * tc * o * (1 - o)], -1
+            )
             return (dz @ w_hh, dc * f), dz
+
         z0 = jnp.zeros_like(hs[0])
         _, dZ = jax.lax.scan(step, (z0, z0), (dhs, cs, c_prev, gates), reverse=True, unroll=unroll)
         # The recurrent weights' gradient as one [4H, T*B] x [T*B, H] matmul after the scan.
@@ -379,16 +393,19 @@ def make_recurrence(unroll: int = 1):
     recurrence.defvjp(fwd, bwd)
     return recurrence
 
+
 def lstm_layer_tm(layer, xs, rec):
     """One layer on time-major xs [T, B, F] -> hs [T, B, H]; input projection hoisted."""
     zx = xs @ layer.w_ih.T + (layer.b_ih + layer.b_hh)
     return rec(layer.w_hh, zx)
+
 
 def lstm_regressor_b(params, x, rec):
     hs = jnp.swapaxes(x, 0, 1)
     for layer in params.lstm:
         hs = lstm_layer_tm(layer, hs, rec)
     return hs[-1] @ params.head.w.T + params.head.b
+
 
 def sata_b(params, x, rec):
     xt = jnp.swapaxes(x, 0, 1)
@@ -423,8 +440,11 @@ def run(quick: bool, models: tuple[str, ...] = MODELS) -> list[dict]:
 
 
 def variants(
-    models: tuple[str, ...] = ("lstm", "sata_lstm"), unrolls: tuple[int, ...] = (1, 4),
-    schedules: tuple[str, ...] = ("layers", "wavefront"), repeats: int = 5, batched_vjp: bool = True,
+    models: tuple[str, ...] = ("lstm", "sata_lstm"),
+    unrolls: tuple[int, ...] = (1, 4),
+    schedules: tuple[str, ...] = ("layers", "wavefront"),
+    repeats: int = 5,
+    batched_vjp: bool = True,
 ) -> list[dict]:
     """CPU time (``time.process_time``) of one B = 32 train step for each LSTM variant, in alternation.
 
@@ -460,6 +480,7 @@ def variants(
         opt = optimizer()
         fns = {}
         for k, f in cands.items():
+
             def step(p, s, x, y, f=f):
                 v, g = jax.value_and_grad(lambda p: jnp.mean(jnp.sum((f(p, x) - y) ** 2, -1)))(p)
                 upd, s = opt.update(g, s, p)
@@ -529,8 +550,13 @@ if __name__ == "__main__":
 
     set_threads(a.threads)
     if a.variants:
-        variants(tuple(a.models.split(",")), tuple(int(u) for u in a.unrolls.split(",")),
-                 tuple(a.schedules.split(",")), a.repeats, not a.no_batched_vjp)
+        variants(
+            tuple(a.models.split(",")),
+            tuple(int(u) for u in a.unrolls.split(",")),
+            tuple(a.schedules.split(",")),
+            a.repeats,
+            not a.no_batched_vjp,
+        )
     else:
         from benchmarks.common import markdown_table
 

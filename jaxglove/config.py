@@ -20,8 +20,9 @@ import math
 import sys
 import types
 import typing
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from jaxglove.errors import JaxgloveError
 

@@ -39,8 +39,9 @@ import dataclasses
 import functools
 import json
 import math
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, NamedTuple, Sequence
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -51,10 +52,25 @@ from jaxglove.errors import JaxgloveError
 from jaxglove.realtime import make_step, window_init
 
 #: Protocol input channels computed in the loop (the order of the protocol modules' ``INPUTS``).
-SATA_INPUTS = ("ext_tension_middle", "ext_tension_index", "flex_tension", "encoder", "current", "d_encoder",
-               "d_current")
-BT_INPUTS = ("grasp_state", "moving_state", "cmd_position", "position", "flex_tension", "ext_tension",
-             "flex_bending", "ext_bending")
+SATA_INPUTS = (
+    "ext_tension_middle",
+    "ext_tension_index",
+    "flex_tension",
+    "encoder",
+    "current",
+    "d_encoder",
+    "d_current",
+)
+BT_INPUTS = (
+    "grasp_state",
+    "moving_state",
+    "cmd_position",
+    "position",
+    "flex_tension",
+    "ext_tension",
+    "flex_bending",
+    "ext_bending",
+)
 INPUTS = {"sata": SATA_INPUTS, "bt": BT_INPUTS}
 #: Below this change of the flexion command per sample (m) the BT movement state is "static".
 MOVING_THRESHOLD = 2e-5
@@ -66,8 +82,9 @@ EXT_RATIO = {"sata": 0.02 / 0.094, "bt": 0.8}
 # Protocol channels from plant signals
 
 
-def channels(variant: str, sig: dict, prev: dict | None, cmd: jax.Array, prev_cmd: jax.Array | None,
-             grasping: jax.Array) -> jax.Array:
+def channels(
+    variant: str, sig: dict, prev: dict | None, cmd: jax.Array, prev_cmd: jax.Array | None, grasping: jax.Array
+) -> jax.Array:
     """The protocol's input channels of one sample from the plant's sensor signals. Elementwise.
 
     SATA (Table II): the extension tensions of middle and index finger, the flexion tension (N), the
@@ -98,14 +115,29 @@ def channels(variant: str, sig: dict, prev: dict | None, cmd: jax.Array, prev_cm
     if variant == "sata":
         d_enc = 0.0 * sig["encoder"] if prev is None else sig["encoder"] - prev["encoder"]
         d_cur = 0.0 * sig["current"] if prev is None else sig["current"] - prev["current"]
-        cols = [sig["ext_tension_middle"], sig["ext_tension_index"], sig["flex_tension"], sig["encoder"],
-                sig["current"], d_enc, d_cur]
+        cols = [
+            sig["ext_tension_middle"],
+            sig["ext_tension_index"],
+            sig["flex_tension"],
+            sig["encoder"],
+            sig["current"],
+            d_enc,
+            d_cur,
+        ]
     elif variant == "bt":
         c = cmd[..., 0]
         dc = 0.0 * c if prev_cmd is None else c - prev_cmd[..., 0]
         moving = (jnp.abs(dc) > MOVING_THRESHOLD).astype(jnp.float32)
-        cols = [jnp.asarray(grasping, jnp.float32) + 0.0 * c, moving, c, sig["position"], sig["flex_tension"],
-                sig["ext_tension"], sig["flex_bending"], sig["ext_bending"]]
+        cols = [
+            jnp.asarray(grasping, jnp.float32) + 0.0 * c,
+            moving,
+            c,
+            sig["position"],
+            sig["flex_tension"],
+            sig["ext_tension"],
+            sig["flex_bending"],
+            sig["ext_bending"],
+        ]
     else:
         raise JaxgloveError(f"unknown glove variant {variant!r}")
     return jnp.stack([jnp.asarray(v, jnp.float32) for v in cols], axis=-1)
@@ -150,7 +182,9 @@ def _smooth_step(t, t0, dur):
     return 0.5 - 0.5 * np.cos(np.pi * x)
 
 
-def grasp_commands(variant: str, n: int, seed: int, rate_hz: float, duration_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def grasp_commands(
+    variant: str, n: int, seed: int, rate_hz: float, duration_s: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Random grasp-hold-release commands covering the regimes of closed-loop control.
 
     Each trial ramps the flexion drive to a random level along a raised cosine of random duration
@@ -187,9 +221,18 @@ def grasp_commands(variant: str, n: int, seed: int, rate_hz: float, duration_s: 
     return np.asarray(cmds, np.float32), np.asarray(grasps, np.float32), np.asarray(thetas, np.float32)
 
 
-def hold_trials(variant: str, plant_params, n: int, seed: int, duration_s: float,
-                targets: tuple[float, float] = (2.0, 7.0), preload: tuple[float, float] = (0.0, 0.0),
-                gains=None, run: "ForceRun | None" = None, dither: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def hold_trials(
+    variant: str,
+    plant_params,
+    n: int,
+    seed: int,
+    duration_s: float,
+    targets: tuple[float, float] = (2.0, 7.0),
+    preload: tuple[float, float] = (0.0, 0.0),
+    gains=None,
+    run: ForceRun | None = None,
+    dither: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
     """Closed-loop trials for training: the PID holds a random target for ``duration_s - 1`` s, then
     releases; the feedback is the plant's true force (``run=None``) or ``run``'s estimate.
 
@@ -228,8 +271,16 @@ def hold_trials(variant: str, plant_params, n: int, seed: int, duration_s: float
         tgt = step_target(float(rng.uniform(*targets)), duration_s, rate, hold_s=duration_s - 1.0, preload=preload)
         scale = rng.uniform(0.6, 1.4)
         sd = rng.uniform(0.0, dither) if dither > 0 else 0.0
-        out = fn(plant_params, est_params, _as_gains(tuple(scale * g for g in gains)), tgt, th,
-                 jax.random.key(seed * 7919 + i), feedback, sd)
+        out = fn(
+            plant_params,
+            est_params,
+            _as_gains(tuple(scale * g for g in gains)),
+            tgt,
+            th,
+            jax.random.key(seed * 7919 + i),
+            feedback,
+            sd,
+        )
         xs.append(np.asarray(out["channels"]))
         fs.append(np.asarray(out["force"]))
     return np.stack(xs), np.stack(fs)
@@ -240,20 +291,34 @@ def _identity_normalizer(num_inputs: int):
     # One object per size: the compiled loops are cached by the normaliser's identity (`_loop_fn`).
     from jaxglove.data.windows import Normalizer
 
-    return Normalizer(np.zeros(num_inputs, np.float32), np.ones(num_inputs, np.float32), np.zeros(1, np.float32),
-                      np.ones(1, np.float32))
+    return Normalizer(
+        np.zeros(num_inputs, np.float32),
+        np.ones(num_inputs, np.float32),
+        np.zeros(1, np.float32),
+        np.ones(1, np.float32),
+    )
 
 
 def _zero_estimate(params, x):
     return jnp.zeros((1,), jnp.float32)
 
 
-def training_dataset(variant: str = "sata", objects_: Sequence[str] | None = None, train_per_object: int = 6,
-                     test_per_object: int = 1, duration_s: float = 6.0, seed: int = 0, progress: bool = False,
-                     holds_per_object: int = 0, hold_targets: tuple[float, float] = (2.0, 7.0),
-                     hold_preload: tuple[float, float] = (0.0, 0.0), hold_gains=None,
-                     hold_runs: Sequence["ForceRun"] = (), dither_holds_per_object: int = 0,
-                     hold_dither: float = 1e-4):
+def training_dataset(
+    variant: str = "sata",
+    objects_: Sequence[str] | None = None,
+    train_per_object: int = 6,
+    test_per_object: int = 1,
+    duration_s: float = 6.0,
+    seed: int = 0,
+    progress: bool = False,
+    holds_per_object: int = 0,
+    hold_targets: tuple[float, float] = (2.0, 7.0),
+    hold_preload: tuple[float, float] = (0.0, 0.0),
+    hold_gains=None,
+    hold_runs: Sequence[ForceRun] = (),
+    dither_holds_per_object: int = 0,
+    hold_dither: float = 1e-4,
+):
     """A dataset of random grasps on the glove plant whose inputs are `channels` (for control runs).
 
     Its channels are computed by the same function as the closed loop's, so an estimator trained on it
@@ -293,7 +358,11 @@ def training_dataset(variant: str = "sata", objects_: Sequence[str] | None = Non
     from jaxglove.plant import objects as plant_objects
 
     if objects_ is None:
-        objects_ = ["O1", "O2", "O3", "O4", "O5", "O6", "O7"] if variant == "sata" else [f"S{k}" for k in plant_objects.BT_SPANS]
+        objects_ = (
+            ["O1", "O2", "O3", "O4", "O5", "O6", "O7"]
+            if variant == "sata"
+            else [f"S{k}" for k in plant_objects.BT_SPANS]
+        )
     model = glove.make_model(variant)
     rate = model.rate_hz
     n = train_per_object + test_per_object
@@ -318,40 +387,83 @@ def training_dataset(variant: str = "sata", objects_: Sequence[str] | None = Non
             target = [f[i]] if variant == "bt" else [f[i], np.full_like(f[i], k)]
             xs.append(x[i])
             ys.append(np.stack(target, -1))
-            trials.append(Trial(obj, "train" if i < train_per_object else "test",
-                                {"stiffness": k, "command_max": float(cmd[i, :, 0].max())}))
+            trials.append(
+                Trial(
+                    obj,
+                    "train" if i < train_per_object else "test",
+                    {"stiffness": k, "command_max": float(cmd[i, :, 0].max())},
+                )
+            )
         # (trials, index of the fed-back estimator in [true force, *hold_runs], that estimator, dither, seed offset)
-        loops = [(holds_per_object, r, run, 0.0, 101 * r)
-                 for r, run in enumerate([None, *hold_runs] if holds_per_object else [])]
+        loops = [
+            (holds_per_object, r, run, 0.0, 101 * r)
+            for r, run in enumerate([None, *hold_runs] if holds_per_object else [])
+        ]
         loops += [(dither_holds_per_object, 0, None, hold_dither, 50)] if dither_holds_per_object else []
         for count, r, run, dither, offset in loops:
-            hx, hf = hold_trials(variant, params, count, seed * 1000 + j + offset, duration_s,
-                                 hold_targets, hold_preload, hold_gains, run, dither)
+            hx, hf = hold_trials(
+                variant,
+                params,
+                count,
+                seed * 1000 + j + offset,
+                duration_s,
+                hold_targets,
+                hold_preload,
+                hold_gains,
+                run,
+                dither,
+            )
             for i in range(count):
                 target = [hf[i]] if variant == "bt" else [hf[i], np.full_like(hf[i], k)]
                 xs.append(hx[i])
                 ys.append(np.stack(target, -1))
-                trials.append(Trial(obj, "train", {"stiffness": k, "closed_loop": True, "estimator_loop": r,
-                                                   "dither": dither}))
+                trials.append(
+                    Trial(obj, "train", {"stiffness": k, "closed_loop": True, "estimator_loop": r, "dither": dither})
+                )
         if progress:
-            print(f"[training_dataset] {variant} {obj}: {n} + {holds_per_object} x {1 + len(hold_runs)} + "
-                  f"{dither_holds_per_object} trials",
-                  flush=True)
+            print(
+                f"[training_dataset] {variant} {obj}: {n} + {holds_per_object} x {1 + len(hold_runs)} + "
+                f"{dither_holds_per_object} trials",
+                flush=True,
+            )
     lengths = [a.shape[0] for a in xs]
     offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     targets = ("force",) if variant == "bt" else ("force", "stiffness")
     inputs = INPUTS[variant]
-    units = {"sata": {"ext_tension_middle": "N", "ext_tension_index": "N", "flex_tension": "N", "encoder": "m",
-                      "current": "A", "d_encoder": "m", "d_current": "A"},
-             "bt": {"grasp_state": "1", "moving_state": "1", "cmd_position": "m", "position": "m",
-                    "flex_tension": "N", "ext_tension": "N", "flex_bending": "rad", "ext_bending": "rad"}}[variant]
+    units = {
+        "sata": {
+            "ext_tension_middle": "N",
+            "ext_tension_index": "N",
+            "flex_tension": "N",
+            "encoder": "m",
+            "current": "A",
+            "d_encoder": "m",
+            "d_current": "A",
+        },
+        "bt": {
+            "grasp_state": "1",
+            "moving_state": "1",
+            "cmd_position": "m",
+            "position": "m",
+            "flex_tension": "N",
+            "ext_tension": "N",
+            "flex_bending": "rad",
+            "ext_bending": "rad",
+        },
+    }[variant]
     units = {**units, "force": "N", "stiffness": "N/m"}
     return Dataset(
-        protocol=variant, rate_hz=float(rate), input_names=inputs, target_names=targets, units=units,
-        x=np.concatenate(xs).astype(np.float32), y=np.concatenate(ys).astype(np.float32),
-        time=np.concatenate([np.arange(l) / rate for l in lengths]).astype(np.float64), offsets=offsets,
-        trials=tuple(trials), meta={"source": "simulated", "generator": "jaxglove.control.training_dataset",
-                                    "seed": seed},
+        protocol=variant,
+        rate_hz=float(rate),
+        input_names=inputs,
+        target_names=targets,
+        units=units,
+        x=np.concatenate(xs).astype(np.float32),
+        y=np.concatenate(ys).astype(np.float32),
+        time=np.concatenate([np.arange(l) / rate for l in lengths]).astype(np.float64),
+        offsets=offsets,
+        trials=tuple(trials),
+        meta={"source": "simulated", "generator": "jaxglove.control.training_dataset", "seed": seed},
     )
 
 
@@ -403,8 +515,10 @@ HAND_GAINS = {"sata": (0.004, 0.04, 0.0), "bt": (0.002, 0.03, 0.0)}
 #: the command reverse every few samples, which moves the sheath friction from the pulling branch
 #: into its stick band; there the load cell reads up to exp(-mu theta) less tension at the same
 #: fingertip force and the estimators under-read the force (docs/control.md, set F).
-PID_CONFIGS = {"sata": PIDConfig(u_max=0.12, rate_limit=0.3, deadband=0.05),
-               "bt": PIDConfig(u_max=0.08, rate_limit=0.02)}
+PID_CONFIGS = {
+    "sata": PIDConfig(u_max=0.12, rate_limit=0.3, deadband=0.05),
+    "bt": PIDConfig(u_max=0.08, rate_limit=0.02),
+}
 
 
 class PIDState(NamedTuple):
@@ -421,8 +535,9 @@ def pid_init(measurement: jax.Array = 0.0, command: jax.Array = 0.0) -> PIDState
     return PIDState(z, z + measurement, z + command)
 
 
-def pid_step(gains: PIDGains, cfg: PIDConfig, state: PIDState, target: jax.Array, measurement: jax.Array,
-             dt: float) -> tuple[PIDState, jax.Array]:
+def pid_step(
+    gains: PIDGains, cfg: PIDConfig, state: PIDState, target: jax.Array, measurement: jax.Array, dt: float
+) -> tuple[PIDState, jax.Array]:
     """One PID update; returns the new state and the command for the next sample (m).
 
     ``u = u_0 + K_p e + K_i I + K_d d(-y_f)/dt``, clipped to ``[u_min, u_max]`` and rate-limited to
@@ -498,15 +613,25 @@ class LoopSpec:
     rate_hz: float | None = None
 
     def __hash__(self):
-        return hash((self.variant, id(self.predict), id(self.normalizer), self.window, self.feedback, self.pid,
-                     self.rate_hz))
+        return hash(
+            (self.variant, id(self.predict), id(self.normalizer), self.window, self.feedback, self.pid, self.rate_hz)
+        )
 
 
 FEEDBACKS = ("estimate", "true", "sensor")
 
 
-def closed_loop(spec: LoopSpec, plant_params, est_params, gains: PIDGains, target: jax.Array, theta: jax.Array,
-                key: jax.Array, feedback: jax.Array | None = None, dither: jax.Array = 0.0) -> dict[str, jax.Array]:
+def closed_loop(
+    spec: LoopSpec,
+    plant_params,
+    est_params,
+    gains: PIDGains,
+    target: jax.Array,
+    theta: jax.Array,
+    key: jax.Array,
+    feedback: jax.Array | None = None,
+    dither: jax.Array = 0.0,
+) -> dict[str, jax.Array]:
     """Runs the force-control loop for ``S`` samples; one ``lax.scan`` (jit it, `make_closed_loop`).
 
     Per sample: `jaxglove.plant.glove.sample_step` with the held command, `channels` of the readings,
@@ -571,8 +696,17 @@ def closed_loop(spec: LoopSpec, plant_params, est_params, gains: PIDGains, targe
         u_applied = jnp.clip(u + noise, spec.pid.u_min, spec.pid.u_max)
         new_cmd = jnp.stack([u_applied, -ratio * u_applied])
         enc = sig["encoder"] if spec.variant == "sata" else sig["position"]
-        out = dict(target=f_star, force_true=sig["force_true"], force=sig["force"], estimate=est, feedback=fb,
-                   command=cmd[0], encoder=enc, flex_tension=sig["flex_tension"], channels=x)
+        out = dict(
+            target=f_star,
+            force_true=sig["force_true"],
+            force=sig["force"],
+            estimate=est,
+            feedback=fb,
+            command=cmd[0],
+            encoder=enc,
+            flex_tension=sig["flex_tension"],
+            channels=x,
+        )
         return (plant, sig, cmd, new_cmd, buf, cnt, pid, k + 1), out
 
     carry = (state0, prev0, cmd0, cmd0, buf, cnt, pid_init(), jnp.zeros((), jnp.int32))
@@ -590,14 +724,21 @@ def make_closed_loop(spec: LoopSpec) -> Callable:
 
     def fn(pp, ep, g, tgt, th, k, feedback=None, dither=0.0):
         idx = FEEDBACKS.index(spec.feedback) if feedback is None else feedback
-        return jitted(pp, ep, g, tgt, th, k, jnp.int32(FEEDBACKS.index(idx) if isinstance(idx, str) else idx),
-                      jnp.float32(dither))
+        return jitted(
+            pp, ep, g, tgt, th, k, jnp.int32(FEEDBACKS.index(idx) if isinstance(idx, str) else idx), jnp.float32(dither)
+        )
 
     return fn
 
 
-def step_target(value: float, duration_s: float, rate_hz: float, hold_s: float | None = None,
-                total_s: float | None = None, preload: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+def step_target(
+    value: float,
+    duration_s: float,
+    rate_hz: float,
+    hold_s: float | None = None,
+    total_s: float | None = None,
+    preload: tuple[float, float] = (0.0, 0.0),
+) -> np.ndarray:
     """A target step of ``value`` N for ``hold_s`` (default ``duration_s``) seconds, then 0 (release)
     until ``total_s`` (default ``duration_s``) after the step's start. ``preload = (F_0, t_0)``
     prepends ``t_0`` seconds at ``F_0`` N (``0 <= F_0 < value``): the approach, in which the glove
@@ -643,9 +784,13 @@ def control_metrics(out: dict, reach: float = 0.9, signal: str = "force_true") -
     dt = float(t[1] - t[0]) if t.size > 1 else 0.0
     seg = slice(start, stop)
     hit = np.flatnonzero(f[seg] >= reach * value)
-    res: dict[str, Any] = {"target": value, "reach": reach, "signal": signal,
-                           "step_mae": float(np.mean(np.abs(f[seg] - value))),
-                           "start_force": float(f[start - 1]) if start > 0 else None}
+    res: dict[str, Any] = {
+        "target": value,
+        "reach": reach,
+        "signal": signal,
+        "step_mae": float(np.mean(np.abs(f[seg] - value))),
+        "start_force": float(f[start - 1]) if start > 0 else None,
+    }
     if hit.size == 0:
         res.update(t90_s=None, rmse=None, mape=None)
     else:
@@ -657,7 +802,7 @@ def control_metrics(out: dict, reach: float = 0.9, signal: str = "force_true") -
     res["overshoot"] = float(max(0.0, np.max(f[seg]) - value))
     est, ft = np.asarray(out["estimate"], np.float64), np.asarray(out["force_true"], np.float64)
     res["estimate_rmse"] = float(np.sqrt(np.mean((est[seg] - ft[seg]) ** 2)))
-    res["final_force"] = float(np.mean(f[max(stop - int(0.5 / dt) if dt else start, start):stop]))
+    res["final_force"] = float(np.mean(f[max(stop - int(0.5 / dt) if dt else start, start) : stop]))
     return res
 
 
@@ -665,8 +810,9 @@ def control_metrics(out: dict, reach: float = 0.9, signal: str = "force_true") -
 # Differentiable tuning
 
 
-def control_loss(out: dict, settle_s: float = 0.3, overshoot_weight: float = 10.0, rate_weight: float = 1e-3,
-                 width: float = 0.05) -> jax.Array:
+def control_loss(
+    out: dict, settle_s: float = 0.3, overshoot_weight: float = 10.0, rate_weight: float = 1e-3, width: float = 0.05
+) -> jax.Array:
     """Smooth tuning loss of a rollout: mean squared relative error of the true force after the
     first ``settle_s`` of the step (the samples at the target's maximum, `control_metrics`), plus
     ``overshoot_weight`` times the mean squared softplus of the relative force above the target
@@ -685,9 +831,20 @@ def control_loss(out: dict, settle_s: float = 0.3, overshoot_weight: float = 10.
     return ise + overshoot_weight * ovr + rate_weight * jnp.mean(du**2)
 
 
-def tune_gains(spec: LoopSpec, plant_params, est_params, gains0: PIDGains, target, theta, key, steps: int = 20,
-               learning_rate: float = 0.1, progress: Callable | None = None, mode: str = "reverse",
-               **loss_kw) -> tuple[PIDGains, list[float]]:
+def tune_gains(
+    spec: LoopSpec,
+    plant_params,
+    est_params,
+    gains0: PIDGains,
+    target,
+    theta,
+    key,
+    steps: int = 20,
+    learning_rate: float = 0.1,
+    progress: Callable | None = None,
+    mode: str = "reverse",
+    **loss_kw,
+) -> tuple[PIDGains, list[float]]:
     """Tunes the PID gains by gradient through the closed-loop rollout (optax Adam on log-gains).
 
     ``kd`` is tuned from at least 1e-5 (a log-gain cannot start at 0). The loss is `control_loss`
@@ -745,6 +902,7 @@ def tune_gains(spec: LoopSpec, plant_params, est_params, gains0: PIDGains, targe
 # ----------------------------------------------------------------------------------------------------
 # Force-control experiments (host drivers)
 
+
 class Case(NamedTuple):
     """A force-control experiment: object, target step (N for ``hold_s`` s, run ``total_s`` s from
     the step's start) and pre-load ``(F_0 N, t_0 s)`` before it (`step_target`)."""
@@ -801,8 +959,9 @@ def contact_command(variant: str, plant_params, theta, threshold: float = 0.05, 
     traj = _simulate_jit()(variant, plant_params, cmd, th, jax.random.key(0))
     hit = np.flatnonzero(np.asarray(traj["force_true"]) >= threshold)
     if hit.size == 0:
-        raise JaxgloveError(f"the {variant} glove never presses the object with {threshold:g} N "
-                            f"(command up to {u_max:g} m)")
+        raise JaxgloveError(
+            f"the {variant} glove never presses the object with {threshold:g} N (command up to {u_max:g} m)"
+        )
     return float(u[hit[0]])
 
 
@@ -813,8 +972,16 @@ def _simulate_jit() -> Callable:
     return jax.jit(glove.simulate, static_argnums=0)
 
 
-def case_setup(variant: str, obj: str, target: float, hold_s: float, total_s: float | None = None,
-               preload: tuple[float, float] = (0.0, 0.0), theta=None, plant_params=None):
+def case_setup(
+    variant: str,
+    obj: str,
+    target: float,
+    hold_s: float,
+    total_s: float | None = None,
+    preload: tuple[float, float] = (0.0, 0.0),
+    theta=None,
+    plant_params=None,
+):
     """Plant, target, sheath bending and PID settings of one force-control case.
 
     With a pre-load (``preload[1] > 0``) the PID's command offset ``u_0`` is the object's
@@ -874,17 +1041,29 @@ def load_force_run(run_dir) -> ForceRun:
         raise JaxgloveError(f"{run_dir}: a '{variant}' run cannot close a force loop (need a sata or bt run)")
     inputs = tuple(config.inputs)
     if inputs != INPUTS[variant]:
-        raise JaxgloveError(f"{run_dir}: the run's inputs ({', '.join(inputs)}) are not the {variant} loop's "
-                            f"({', '.join(INPUTS[variant])})")
+        raise JaxgloveError(
+            f"{run_dir}: the run's inputs ({', '.join(inputs)}) are not the {variant} loop's "
+            f"({', '.join(INPUTS[variant])})"
+        )
     if model.targets[0] != "force":
         raise JaxgloveError(f"{run_dir}: the run's first target is '{model.targets[0]}', not 'force'")
     window = int(getattr(model.config, "window", 1) or 1)
     return ForceRun(variant, model, params, normalizer, window, inputs)
 
 
-def force_control(run: ForceRun, obj: str, target: float, hold_s: float, total_s: float | None = None,
-                  gains=None, seed: int = 0, feedbacks: Sequence[str] = ("estimate", "true"),
-                  theta=None, preload: tuple[float, float] = (0.0, 0.0), deadband: float | None = None) -> dict:
+def force_control(
+    run: ForceRun,
+    obj: str,
+    target: float,
+    hold_s: float,
+    total_s: float | None = None,
+    gains=None,
+    seed: int = 0,
+    feedbacks: Sequence[str] = ("estimate", "true"),
+    theta=None,
+    preload: tuple[float, float] = (0.0, 0.0),
+    deadband: float | None = None,
+) -> dict:
     """Runs one force-control case with each feedback; returns metrics and the traces.
 
     Args:
@@ -910,10 +1089,21 @@ def force_control(run: ForceRun, obj: str, target: float, hold_s: float, total_s
     pp, tgt, th, pid = case_setup(variant, obj, target, hold_s, total_s, preload, theta)
     pid = pid if deadband is None else dataclasses.replace(pid, deadband=float(deadband))
     rate = DEFAULT_RATE_HZ[variant]
-    res = {"variant": variant, "object": obj, "target": target, "hold_s": hold_s,
-           "total_s": float(tgt.shape[0] / rate) - preload[1], "rate_hz": rate,
-           "preload": {"force": preload[0], "time_s": preload[1]}, "command_offset_m": pid.u0, "deadband_n": pid.deadband,
-           "gains": gains_dict(gains), "theta": [float(v) for v in th], "metrics": {}, "traces": {}}
+    res = {
+        "variant": variant,
+        "object": obj,
+        "target": target,
+        "hold_s": hold_s,
+        "total_s": float(tgt.shape[0] / rate) - preload[1],
+        "rate_hz": rate,
+        "preload": {"force": preload[0], "time_s": preload[1]},
+        "command_offset_m": pid.u0,
+        "deadband_n": pid.deadband,
+        "gains": gains_dict(gains),
+        "theta": [float(v) for v in th],
+        "metrics": {},
+        "traces": {},
+    }
     spec = LoopSpec(variant, run.model.predict, run.normalizer, run.window, pid=pid)
     fn = _loop_fn(spec)
     for fb in feedbacks:
@@ -962,8 +1152,12 @@ def plot_control(res: dict, path: str | Path, title: str | None = None) -> Path:
     g = res["gains"]
     pre = res["preload"]
     after = f" after {pre['force']:g} N pre-load" if pre["time_s"] > 0 else ""
-    ax.set_title(title or f"{res['variant']} {res['object']}: {res['target']:g} N step{after}; PID kp {g['kp']:.3g} m/N, "
-                 f"ki {g['ki']:.3g} m/(N s), kd {g['kd']:.3g} m s/N", fontsize=10)
+    ax.set_title(
+        title
+        or f"{res['variant']} {res['object']}: {res['target']:g} N step{after}; PID kp {g['kp']:.3g} m/N, "
+        f"ki {g['ki']:.3g} m/(N s), kd {g['kd']:.3g} m s/N",
+        fontsize=10,
+    )
     return save_png(fig, path)
 
 
@@ -987,9 +1181,18 @@ def tip_columns(targets: Sequence[str], fingers: Sequence[str] = FINGERS) -> np.
         raise JaxgloveError("the run does not estimate fingertip positions (<finger>_tip_x/y/z)") from None
 
 
-def solve_pressures(predict: Callable, params, normalizer, targets: jax.Array, columns: np.ndarray,
-                    mask: jax.Array | None = None, steps: int = 300, learning_rate: float = 0.1,
-                    z0: jax.Array | None = None, p_max: float = PRESSURE_MAX) -> tuple[jax.Array, jax.Array]:
+def solve_pressures(
+    predict: Callable,
+    params,
+    normalizer,
+    targets: jax.Array,
+    columns: np.ndarray,
+    mask: jax.Array | None = None,
+    steps: int = 300,
+    learning_rate: float = 0.1,
+    z0: jax.Array | None = None,
+    p_max: float = PRESSURE_MAX,
+) -> tuple[jax.Array, jax.Array]:
     """Pressures whose SGPN-estimated fingertip positions match the targets (gradient, Adam).
 
     ``p = p_max sigmoid(z)`` keeps every pressure in ``(0, p_max)`` (0-13 psi); the loss is the sum of
@@ -1076,7 +1279,7 @@ def read_positions(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
                 reader = csv.DictReader(f)
                 if reader.fieldnames is None or [c.strip() for c in reader.fieldnames] != ["finger", "x", "y", "z"]:
                     raise JaxgloveError(f"{path}: the header must be 'finger,x,y,z'")
-                for i, r in enumerate(reader, start=2):
+                for _i, r in enumerate(reader, start=2):
                     rows[r["finger"].strip()] = [r["x"], r["y"], r["z"]]
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise JaxgloveError(f"{path}: unreadable positions file ({err})") from None
@@ -1119,8 +1322,15 @@ def positions_from_trial(dataset, trial: int | None = None, sample: int | None =
     return np.asarray(dataset.y[sl][sample][cols], np.float64), trial, sample
 
 
-def position_control(run_dir, targets: np.ndarray, mask: np.ndarray | None = None, hold_s: float = 3.0,
-                     seed: int = 0, steps: int = 300, reference_pressures: np.ndarray | None = None) -> dict:
+def position_control(
+    run_dir,
+    targets: np.ndarray,
+    mask: np.ndarray | None = None,
+    hold_s: float = 3.0,
+    seed: int = 0,
+    steps: int = 300,
+    reference_pressures: np.ndarray | None = None,
+) -> dict:
     """SGPN position control: solve the pressures, apply them open loop to the pneumatic glove.
 
     The pressures from `solve_pressures` are held for ``hold_s`` on `jaxglove.plant.pneumatic.simulate`
@@ -1162,15 +1372,28 @@ def position_control(run_dir, targets: np.ndarray, mask: np.ndarray | None = Non
     for i, f in enumerate(FINGERS):
         if not mask[i]:
             continue
-        fingers[f] = {"target": targets[i].tolist(), "estimated": est[i].tolist(), "reached": reached[i].tolist(),
-                      "error_mm": float(1e3 * np.linalg.norm(reached[i] - targets[i])),
-                      "model_error_mm": float(1e3 * np.linalg.norm(est[i] - targets[i]))}
+        fingers[f] = {
+            "target": targets[i].tolist(),
+            "estimated": est[i].tolist(),
+            "reached": reached[i].tolist(),
+            "error_mm": float(1e3 * np.linalg.norm(reached[i] - targets[i])),
+            "model_error_mm": float(1e3 * np.linalg.norm(est[i] - targets[i])),
+        }
     errs = [v["error_mm"] for v in fingers.values()]
-    res = {"pressures_pa": p.tolist(), "pressures_psi": (p / PSI).tolist(), "fingers": fingers,
-           "mean_error_mm": float(np.mean(errs)), "max_error_mm": float(np.max(errs)), "hold_s": hold_s}
+    res = {
+        "pressures_pa": p.tolist(),
+        "pressures_psi": (p / PSI).tolist(),
+        "fingers": fingers,
+        "mean_error_mm": float(np.mean(errs)),
+        "max_error_mm": float(np.max(errs)),
+        "hold_s": hold_s,
+    }
     if reference_pressures is not None:
         ref = hold(np.clip(np.asarray(reference_pressures, np.float64), 0.0, PRESSURE_MAX))
         per = {f: float(1e3 * np.linalg.norm(ref[i] - targets[i])) for i, f in enumerate(FINGERS) if mask[i]}
-        res["reference"] = {"pressures_psi": (np.asarray(reference_pressures) / PSI).tolist(), "error_mm": per,
-                            "mean_error_mm": float(np.mean(list(per.values())))}
+        res["reference"] = {
+            "pressures_psi": (np.asarray(reference_pressures) / PSI).tolist(),
+            "error_mm": per,
+            "mean_error_mm": float(np.mean(list(per.values()))),
+        }
     return res

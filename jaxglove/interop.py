@@ -19,7 +19,8 @@ Examples:
 from __future__ import annotations
 
 import re
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
@@ -65,7 +66,7 @@ def from_torch_lstm(state_dict: Mapping[str, Any], prefix: str = "") -> tuple[LS
     for key, value in state_dict.items():
         if not key.startswith(prefix):
             continue
-        m = _LSTM_KEY.match(key[len(prefix):])
+        m = _LSTM_KEY.match(key[len(prefix) :])
         if m is None or m.group(3):
             if prefix:
                 raise JaxgloveError(f"unsupported LSTM state dict key '{key}' (only unidirectional, no proj_size)")

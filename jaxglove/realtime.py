@@ -49,8 +49,9 @@ import json
 import os
 import time
 import zipfile
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, NamedTuple, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -306,15 +307,18 @@ def make_stream(model, normalizer) -> Stream:
     cfg = model.config
     t = int(getattr(cfg, "window", 1) or 1)
     nf = int(cfg.num_features)
-    x_mean, x_std, y_mean, y_std = (jnp.asarray(v, jnp.float32) for v in
-                                    (normalizer.x_mean, normalizer.x_std, normalizer.y_mean, normalizer.y_std))
+    x_mean, x_std, y_mean, y_std = (
+        jnp.asarray(v, jnp.float32) for v in (normalizer.x_mean, normalizer.x_std, normalizer.y_mean, normalizer.y_std)
+    )
     if model.name in PIPELINED:
         layers_of, forward = PIPELINED[model.name](cfg)
     else:
         layers_of, forward = (lambda params: ()), (lambda params, pipe, window: (pipe, model.predict(params, window)))
 
     def zeros(params):
-        return tuple(LSTMState(*(jnp.zeros((t, l.w_hh.shape[1]), jnp.float32) for _ in "hc")) for l in layers_of(params))
+        return tuple(
+            LSTMState(*(jnp.zeros((t, l.w_hh.shape[1]), jnp.float32) for _ in "hc")) for l in layers_of(params)
+        )
 
     def init(params) -> StreamState:
         window, count = window_init(t, nf)
@@ -456,8 +460,11 @@ class Estimator(_Streaming):
         state = self.stream.init(params)
         sample = jax.ShapeDtypeStruct((len(self.inputs),), np.float32)
         t0 = time.perf_counter()
-        self._call = jax.jit(lambda st, x: self.stream.step(params, st, x), donate_argnums=0).lower(
-            state, sample).compile(compiler_options=COMPILER_OPTIONS or None)
+        self._call = (
+            jax.jit(lambda st, x: self.stream.step(params, st, x), donate_argnums=0)
+            .lower(state, sample)
+            .compile(compiler_options=COMPILER_OPTIONS or None)
+        )
         self.compile_s = time.perf_counter() - t0
         self._zero_state = lambda: jax.device_put(self.stream.init(params))
         self.reset()
@@ -561,8 +568,10 @@ class ExportedEstimator(_Streaming):
         self.window = int(meta["window"])
         self.exported = exported
         # format 1 streamed the window alone: state (window [T, F] f32, count [] i32)
-        spec = meta.get("state") or [{"shape": [self.window, len(self.inputs)], "dtype": "float32"},
-                                     {"shape": [], "dtype": "int32"}]
+        spec = meta.get("state") or [
+            {"shape": [self.window, len(self.inputs)], "dtype": "float32"},
+            {"shape": [], "dtype": "int32"},
+        ]
         self._zero_state = lambda: tuple(jnp.zeros(v["shape"], v["dtype"]) for v in spec)
         fn = jax.jit(exported.call)
 

@@ -85,7 +85,11 @@ def test_quick_rows_tiny(monkeypatch):
     monkeypatch.setattr(train, "SYNTH_TRIALS", 10)
     monkeypatch.setattr(train, "SYNTH_SAMPLES", 30)
     model = get_model("lstm", **TINY["lstm"])
-    rows = [train.bench_step(model, quick=True, batch=4), train.bench_epoch(model, quick=True), infer.bench_infer(model, 2, True)]
+    rows = [
+        train.bench_step(model, quick=True, batch=4),
+        train.bench_epoch(model, quick=True),
+        infer.bench_infer(model, 2, True),
+    ]
     assert [r["name"] for r in rows] == ["train_step/lstm", "epoch/lstm", "infer_b2/lstm"]
     for r in rows:
         _check_row(r)

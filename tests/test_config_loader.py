@@ -41,7 +41,9 @@ def test_type_errors_name_the_key():
 
 
 def test_overrides_and_toml_roundtrip(tmp_path):
-    data = config.apply_overrides({"epochs": 500, "model": {"name": "lstm"}}, ["epochs=8", "model.hidden_size=64", "model.name=bt_lstm"])
+    data = config.apply_overrides(
+        {"epochs": 500, "model": {"name": "lstm"}}, ["epochs=8", "model.hidden_size=64", "model.name=bt_lstm"]
+    )
     assert data == {"epochs": 8, "model": {"name": "bt_lstm", "hidden_size": 64}}
     path = tmp_path / "c.toml"
     path.write_text(config.dumps_toml({"a": 1.5, "b": [1, 2], "s": 'q"t', "t": {"u": True, "v": {"w": "x"}}}))

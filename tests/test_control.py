@@ -17,8 +17,14 @@ from jaxglove.cli import main
 from jaxglove.errors import JaxgloveError
 
 S = 100  # loop samples of every loop test (1 s at 100 Hz: the flexion drive first takes up the wire slack): one compilation
-TINY_SATA = {"name": "sata_lstm", "hidden_size": 8, "stiffness_hidden_size": 8, "window": 8, "num_features": 7,
-             "query_size": 4}
+TINY_SATA = {
+    "name": "sata_lstm",
+    "hidden_size": 8,
+    "stiffness_hidden_size": 8,
+    "window": 8,
+    "num_features": 7,
+    "query_size": 4,
+}
 
 
 @pytest.fixture(scope="module")
@@ -54,8 +60,17 @@ def _run(loop, o2, gains=control.HAND_GAINS["sata"], feedback="true", value=4.0)
 
 def test_loop_channels_equal_trial_channels():
     rng = np.random.default_rng(0)
-    names = ("ext_tension_middle", "ext_tension_index", "flex_tension", "encoder", "current", "position",
-             "ext_tension", "flex_bending", "ext_bending")
+    names = (
+        "ext_tension_middle",
+        "ext_tension_index",
+        "flex_tension",
+        "encoder",
+        "current",
+        "position",
+        "ext_tension",
+        "flex_bending",
+        "ext_bending",
+    )
     traj = {k: jnp.asarray(rng.standard_normal(12), jnp.float32) for k in names}
     cmd = jnp.asarray(np.cumsum(rng.uniform(-1e-4, 3e-4, (12, 2)), 0), jnp.float32)
     grasp = jnp.asarray(rng.integers(0, 2, 12), jnp.float32)
@@ -146,8 +161,15 @@ def test_release_ramps_at_the_rate_limit(loop, o2):
     # After the step the command returns to u_min at the rate limit (the drive's speed), not faster.
     run, _, fn = loop
     tgt = control.step_target(4.0, 0.3, 100.0, total_s=S / 100.0)
-    out = fn(o2, run.params, control.PIDGains(*map(jnp.float32, control.HAND_GAINS["sata"])), tgt, jnp.zeros(2),
-             jax.random.key(0), "true")
+    out = fn(
+        o2,
+        run.params,
+        control.PIDGains(*map(jnp.float32, control.HAND_GAINS["sata"])),
+        tgt,
+        jnp.zeros(2),
+        jax.random.key(0),
+        "true",
+    )
     c = np.asarray(out["command"])[31:]  # the command applied over each sample after the release
     step = control.PID_CONFIGS["sata"].rate_limit / 100.0
     assert c[0] > 4 * step
@@ -173,8 +195,9 @@ def test_gradient_through_the_loop(loop, o2):
 
     def loss(z):
         g = jnp.exp(z)
-        out = control.closed_loop(spec, o2, run.params, control.PIDGains(g[0], g[1], g[2]), tgt, jnp.zeros(2),
-                                  jax.random.key(0))
+        out = control.closed_loop(
+            spec, o2, run.params, control.PIDGains(g[0], g[1], g[2]), tgt, jnp.zeros(2), jax.random.key(0)
+        )
         return control.control_loss(out, settle_s=0.1)
 
     # Forward mode along the log-ki direction (reverse mode works too, see docs/control.md, but its XLA
@@ -221,8 +244,11 @@ def test_read_positions(tmp_path):
     j.write_text(json.dumps({"positions": {"pinky": [0.0, 0.1, 0.2]}}))
     t, m = control.read_positions(j)
     assert m[4] == 1 and m.sum() == 1
-    for text, msg in [("finger,x,y\nindex,1,2\n", "header"), ("finger,x,y,z\nfoot,1,2,3\n", "unknown finger"),
-                      ("finger,x,y,z\nindex,a,2,3\n", "numbers")]:
+    for text, msg in [
+        ("finger,x,y\nindex,1,2\n", "header"),
+        ("finger,x,y,z\nfoot,1,2,3\n", "unknown finger"),
+        ("finger,x,y,z\nindex,a,2,3\n", "numbers"),
+    ]:
         c.write_text(text)
         with pytest.raises(JaxgloveError, match=msg):
             control.read_positions(c)
@@ -283,9 +309,13 @@ def test_metrics_and_loss_are_timed_from_the_step_after_a_preload():
     runs = []
     for head_f, head_t in [(np.zeros(0), np.zeros(0)), (pre, np.full(50, 0.5))]:
         n = head_f.size + 100
-        out = {"time": (np.arange(n) + 1) * dt, "target": np.concatenate([head_t, np.full(100, 2.0)]),
-               "force_true": np.concatenate([head_f, f]), "estimate": np.concatenate([head_f, f]),
-               "command": np.zeros(n)}
+        out = {
+            "time": (np.arange(n) + 1) * dt,
+            "target": np.concatenate([head_t, np.full(100, 2.0)]),
+            "force_true": np.concatenate([head_f, f]),
+            "estimate": np.concatenate([head_f, f]),
+            "command": np.zeros(n),
+        }
         runs.append(out)
     m0, m1 = (control.control_metrics(o) for o in runs)
     for k in ("t90_s", "rmse", "mape", "overshoot", "step_mae", "final_force"):
@@ -320,7 +350,9 @@ def test_hold_trials_with_an_estimator_run_its_loop(loop, o2):
     scale = rng.uniform(0.6, 1.4)
     gains = control.PIDGains(*(jnp.float32(scale * g) for g in control.HAND_GAINS["sata"]))
     tgt = control.step_target(3.0, 1.5, 100.0, hold_s=0.5)
-    outs = {fb: fn(o2, run.params, gains, tgt, jnp.zeros(2), jax.random.key(3 * 7919), fb) for fb in ("estimate", "true")}
+    outs = {
+        fb: fn(o2, run.params, gains, tgt, jnp.zeros(2), jax.random.key(3 * 7919), fb) for fb in ("estimate", "true")
+    }
     np.testing.assert_allclose(x[0], np.asarray(outs["estimate"]["channels"]), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(f[0], np.asarray(outs["estimate"]["force"]), rtol=1e-5, atol=1e-6)
     assert np.abs(x[0, :, 3] - np.asarray(outs["true"]["channels"])[:, 3]).max() > 1e-3  # the feedback matters

@@ -20,8 +20,11 @@ def test_demo_registered_with_light_imports():
 def test_demo_quick_prints_table(capsys):
     assert main(["demo", "--quick", "--batch", "4", "--repeats", "1", "--models", "sata_lstm,lr,rf"]) == 0
     out = capsys.readouterr().out
-    rows = {line.split()[0]: line.split() for line in out.splitlines()[3:] if line and line.split()[0] in
-            ("sata_lstm", "lr", "rf")}
+    rows = {
+        line.split()[0]: line.split()
+        for line in out.splitlines()[3:]
+        if line and line.split()[0] in ("sata_lstm", "lr", "rf")
+    }
     assert set(rows) == {"sata_lstm", "lr", "rf"}, out
     assert rows["sata_lstm"][2:4] == ["4x7", "4x2"] and rows["lr"][2:4] == ["4x7", "4x1"]
     assert rows["lr"][1] == "29" and rows["rf"][2] == "nodes" and rows["rf"][4] == "4x1"

@@ -71,8 +71,9 @@ def test_round_trip_and_load_state_dict(trained):
     fresh = torch.nn.LSTM(F, H, num_layers=L, batch_first=True)
     fresh.load_state_dict({k: torch.from_numpy(v) for k, v in back.items()})
     net = Net()
-    net.load_state_dict({k: torch.from_numpy(v) for k, v in
-                         to_torch_lstm_model(from_torch_lstm_model(trained.state_dict())).items()})
+    net.load_state_dict(
+        {k: torch.from_numpy(v) for k, v in to_torch_lstm_model(from_torch_lstm_model(trained.state_dict())).items()}
+    )
     for k, v in trained.state_dict().items():
         np.testing.assert_array_equal(net.state_dict()[k].numpy(), v.numpy(), err_msg=k)
     lin = trained.fc.state_dict()

@@ -13,8 +13,14 @@ from jaxglove import realtime
 from jaxglove.cli import main
 from jaxglove.errors import JaxgloveError
 
-TINY_SATA = {"name": "sata_lstm", "hidden_size": 8, "stiffness_hidden_size": 8, "window": 8, "num_features": 7,
-             "query_size": 4}
+TINY_SATA = {
+    "name": "sata_lstm",
+    "hidden_size": 8,
+    "stiffness_hidden_size": 8,
+    "window": 8,
+    "num_features": 7,
+    "query_size": 4,
+}
 RTOL, ATOL = 1e-5, 1e-5  # float32 round-off between the batched (predict) and unbatched (stream) programs
 
 
@@ -54,15 +60,18 @@ def test_stream_equals_predict(run_dir, data, est):
     p = predict(load_run(run_dir), data, [i])
     t = est.window
     assert out.shape == (x.shape[0], 2)
-    np.testing.assert_allclose(out[t - 1:], p.y_pred, rtol=RTOL, atol=ATOL, err_msg="stream != predict")
+    np.testing.assert_allclose(out[t - 1 :], p.y_pred, rtol=RTOL, atol=ATOL, err_msg="stream != predict")
     assert est.count == x.shape[0]
 
 
-@pytest.mark.parametrize("name,overrides", [
-    ("bt_lstm", {"hidden_size": 6, "num_layers": 2, "window": 5, "rho_init": 1.7}),
-    ("lstm", {"hidden_size": 5, "num_layers": 3, "window": 4}),
-    ("sata_lstm", {"hidden_size": 6, "stiffness_hidden_size": 5, "window": 5, "query_size": 3}),
-])
+@pytest.mark.parametrize(
+    "name,overrides",
+    [
+        ("bt_lstm", {"hidden_size": 6, "num_layers": 2, "window": 5, "rho_init": 1.7}),
+        ("lstm", {"hidden_size": 5, "num_layers": 3, "window": 4}),
+        ("sata_lstm", {"hidden_size": 6, "stiffness_hidden_size": 5, "window": 5, "query_size": 3}),
+    ],
+)
 def test_pipelined_stream_equals_predict_on_every_window(name, overrides):
     # Against an independent reference: model.predict on the window that window_push holds, from
     # the first sample (warm-up windows padded with the first sample) to well past T.
@@ -106,7 +115,7 @@ def test_pipeline_advance_is_the_stacked_lstm():
     for k in range(xs.shape[0]):
         states, top = advance(states, xs[k])
         if k >= t - 1:
-            ref = reference(xs[k - t + 1:k + 1])
+            ref = reference(xs[k - t + 1 : k + 1])
             np.testing.assert_allclose(np.asarray(top), np.asarray(ref), rtol=1e-6, atol=1e-6)
     assert all(float(jnp.abs(s.h[0]).max()) == 0.0 for s in states)  # row 0: the next window's zero state
 
@@ -173,8 +182,12 @@ def test_export_runs_without_training_code(run_dir, est, data, tmp_path):
     est.reset()
     np.save(tmp_path / "x.npy", x)
     np.save(tmp_path / "ref.npy", est.run(x))
-    proc = subprocess.run([sys.executable, "-c", _CHILD, str(art), str(tmp_path / "x.npy"), str(tmp_path / "ref.npy")],
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-c", _CHILD, str(art), str(tmp_path / "x.npy"), str(tmp_path / "ref.npy")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.startswith("OK")
 

@@ -8,21 +8,39 @@ from jaxglove.data import save
 from jaxglove.train.reproduce import reproduce, tables_markdown
 from jaxglove.train.synthetic import synthetic_dataset
 
-SATA_INPUTS = ("ext_tension_middle", "ext_tension_index", "flex_tension", "encoder", "current", "d_encoder", "d_current")
+SATA_INPUTS = (
+    "ext_tension_middle",
+    "ext_tension_index",
+    "flex_tension",
+    "encoder",
+    "current",
+    "d_encoder",
+    "d_current",
+)
 
 
 @pytest.fixture(scope="module")
 def tiny_sata(tmp_path_factory):
     root = tmp_path_factory.mktemp("repro")
-    ds = synthetic_dataset(n_objects=3, trials_per_object=6, test_per_object=2, length=60, input_names=SATA_INPUTS,
-                           extra_splits=("daily", "repeat"))
+    ds = synthetic_dataset(
+        n_objects=3,
+        trials_per_object=6,
+        test_per_object=2,
+        length=60,
+        input_names=SATA_INPUTS,
+        extra_splits=("daily", "repeat"),
+    )
     data = save(ds, root / "data")
     cfg = root / "configs"
     cfg.mkdir()
     # the same tiny LSTM as tests/train (one compilation per session), and a fitted LR
-    (cfg / "lstm.toml").write_text('protocol = "sata"\nepochs = 3\nbatch_size = 16\nseed = 0\n\n[model]\nname = "lstm"\n'
-                                   "hidden_size = 8\nwindow = 8\nnum_features = 7\n")
-    (cfg / "lr.toml").write_text('protocol = "sata"\nepochs = 1\nseed = 0\n\n[model]\nname = "lr"\nwindow = 8\nnum_features = 7\n')
+    (cfg / "lstm.toml").write_text(
+        'protocol = "sata"\nepochs = 3\nbatch_size = 16\nseed = 0\n\n[model]\nname = "lstm"\n'
+        "hidden_size = 8\nwindow = 8\nnum_features = 7\n"
+    )
+    (cfg / "lr.toml").write_text(
+        'protocol = "sata"\nepochs = 1\nseed = 0\n\n[model]\nname = "lr"\nwindow = 8\nnum_features = 7\n'
+    )
     return root, data, cfg
 
 
@@ -30,8 +48,15 @@ def test_tiny_reproduce_writes_results_tables_figures_and_runs(tiny_sata):
     root, data, cfg = tiny_sata
     out = root / "out"
     seen = []
-    res = reproduce("sata", out, data=data, models=["lr", "lstm"], config_dir=cfg, t_study=False,
-                    progress_fn=lambda stage, info: seen.append(stage))
+    res = reproduce(
+        "sata",
+        out,
+        data=data,
+        models=["lr", "lstm"],
+        config_dir=cfg,
+        t_study=False,
+        progress_fn=lambda stage, info: seen.append(stage),
+    )
     saved = json.loads((out / "results.json").read_text())
     assert saved["models"].keys() == {"lr", "lstm"}
     for m in saved["models"].values():
@@ -69,8 +94,15 @@ def test_reproduce_rejects_unknown_models(tiny_sata):
 def test_model_overrides_reach_only_the_models_that_have_the_key(tiny_sata):
     root, data, cfg = tiny_sata
     out = root / "unroll"
-    reproduce("sata", out, data=data, models=["lr", "lstm"], config_dir=cfg, t_study=False,
-              overrides=["model.unroll=2", "epochs=1"])
+    reproduce(
+        "sata",
+        out,
+        data=data,
+        models=["lr", "lstm"],
+        config_dir=cfg,
+        t_study=False,
+        overrides=["model.unroll=2", "epochs=1"],
+    )
     lstm = json.loads((out / "runs" / "lstm" / "config.json").read_text())
     lr = json.loads((out / "runs" / "lr" / "config.json").read_text())
     assert lstm["model"]["unroll"] == 2 and lstm["epochs"] == 1
@@ -86,11 +118,22 @@ def test_sata_stiffness_table_pools_the_deformable_objects():
     from jaxglove.train.reproduce import _sata_extras
 
     ds = SimpleNamespace(trials=[], meta={"objects": {"O1": {}, "O2": {}, "O7": {"rigid": True}}})
-    per = {"O1": {"rmse": 3.0, "n": 1, "mape": 1.0}, "O2": {"rmse": 4.0, "n": 1, "mape": 2.0},
-           "O7": {"rmse": 100.0, "n": 2, "mape": 3.0}}
-    test = {"per_object": {o: {"rmse": 0.5, "n": 1} for o in per}, "targets": {"stiffness": {"rmse": 70.0}},
-            "per_object_stiffness": per, "worst_trials": []}
-    results = {"paper": "sata", "quick": True, "models": {"sata_lstm": {"rmse": 0.5, "mae": 0.4, "mape": 9.0, "unit": "N"}}}
+    per = {
+        "O1": {"rmse": 3.0, "n": 1, "mape": 1.0},
+        "O2": {"rmse": 4.0, "n": 1, "mape": 2.0},
+        "O7": {"rmse": 100.0, "n": 2, "mape": 3.0},
+    }
+    test = {
+        "per_object": {o: {"rmse": 0.5, "n": 1} for o in per},
+        "targets": {"stiffness": {"rmse": 70.0}},
+        "per_object_stiffness": per,
+        "worst_trials": [],
+    }
+    results = {
+        "paper": "sata",
+        "quick": True,
+        "models": {"sata_lstm": {"rmse": 0.5, "mae": 0.4, "mape": 9.0, "unit": "N"}},
+    }
     _sata_extras(results, {"sata_lstm": {"test": test}}, ds, quick=True)
     st = results["stiffness"]["sata_lstm"]
     assert st["rmse_deformable"] == pytest.approx((0.5 * (9.0 + 16.0)) ** 0.5)  # O7 (rigid) left out
@@ -101,15 +144,23 @@ def test_sata_stiffness_table_pools_the_deformable_objects():
 def test_orderings_and_their_margins():
     from jaxglove.train.reproduce import _orderings
 
-    models = {"lr": {"rmse": 2.0, "rmse_deformable": 1.0}, "lstm": {"rmse": 1.0, "rmse_deformable": 1.0},
-              "lstm_stiffness": {"rmse": 0.5, "rmse_deformable": 1.0}, "sata_lstm": {"rmse": 1.1}}
+    models = {
+        "lr": {"rmse": 2.0, "rmse_deformable": 1.0},
+        "lstm": {"rmse": 1.0, "rmse_deformable": 1.0},
+        "lstm_stiffness": {"rmse": 0.5, "rmse_deformable": 1.0},
+        "sata_lstm": {"rmse": 1.1},
+    }
     holds, margins = _orderings("sata", {"models": models})
-    assert holds == {"sata_lstm < lstm": False, "lstm_stiffness < lstm": True, "lstm < lr": True,
-                     "sata_lstm < lstm_stiffness": False,
-                     "sata_lstm < lstm (deformable objects only)": None,
-                     "lstm_stiffness < lstm (deformable objects only)": False,  # a tie is not below
-                     "lstm < lr (deformable objects only)": False,
-                     "sata_lstm < lstm_stiffness (deformable objects only)": None}
+    assert holds == {
+        "sata_lstm < lstm": False,
+        "lstm_stiffness < lstm": True,
+        "lstm < lr": True,
+        "sata_lstm < lstm_stiffness": False,
+        "sata_lstm < lstm (deformable objects only)": None,
+        "lstm_stiffness < lstm (deformable objects only)": False,  # a tie is not below
+        "lstm < lr (deformable objects only)": False,
+        "sata_lstm < lstm_stiffness (deformable objects only)": None,
+    }
     assert margins["sata_lstm < lstm"] == pytest.approx(10.0) and margins["lstm < lr"] == pytest.approx(-50.0)
     assert margins["lstm_stiffness < lstm (deformable objects only)"] == 0.0
     assert margins["sata_lstm < lstm (deformable objects only)"] is None

@@ -24,8 +24,14 @@ from jaxglove.train.synthetic import synthetic_dataset
 REPO = Path(__file__).resolve().parents[1]
 RTOL = 1e-5  # member i of a sweep vs the same config trained alone: final and best params
 
-TINY = {"protocol": "sata", "epochs": 2, "batch_size": 16, "stride": 2, "val_fraction": 0.25,
-        "model": {"name": "lstm", "hidden_size": 4, "num_layers": 1, "window": 6, "num_features": 7}}
+TINY = {
+    "protocol": "sata",
+    "epochs": 2,
+    "batch_size": 16,
+    "stride": 2,
+    "val_fraction": 0.25,
+    "model": {"name": "lstm", "hidden_size": 4, "num_layers": 1, "window": 6, "num_features": 7},
+}
 
 
 @pytest.fixture(scope="module")
@@ -36,8 +42,10 @@ def tiny_ds():
 def _max_rel(a, b) -> float:
     la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
     assert len(la) == len(lb)
-    return max(float(np.max(np.abs(np.asarray(x) - np.asarray(y))) / max(float(np.max(np.abs(np.asarray(y)))), 1e-12))
-               for x, y in zip(la, lb))
+    return max(
+        float(np.max(np.abs(np.asarray(x) - np.asarray(y))) / max(float(np.max(np.abs(np.asarray(y)))), 1e-12))
+        for x, y in zip(la, lb)
+    )
 
 
 def _alone(ds, cfg):
@@ -49,7 +57,9 @@ def _alone(ds, cfg):
 
 
 def test_grid_zip_dotted_and_errors(tmp_path):
-    spec = from_document({**TINY, "sweep": {"seed": [0, 1], "model": {"window": [6, 8]}, "learning_rate": [1e-3, 2e-3]}})
+    spec = from_document(
+        {**TINY, "sweep": {"seed": [0, 1], "model": {"window": [6, 8]}, "learning_rate": [1e-3, 2e-3]}}
+    )
     pts = spec.points()
     assert len(pts) == 8 and pts[0] == {"seed": 0, "model.window": 6, "learning_rate": 1e-3}
     assert pts[1] == {"seed": 0, "model.window": 6, "learning_rate": 2e-3}  # last axis fastest
@@ -95,8 +105,16 @@ def test_member_equals_training_alone(tiny_ds):
     """Traced seed / lr / wd / noise / loss weights in one group; a second window = a second group."""
     from jaxglove.sweep.models import member_configs, prepare_member, train_group
 
-    doc = {**TINY, "sweep": {"mode": "zip", "seed": [0, 3, 5], "learning_rate": [1e-3, 4e-3, 2e-3],
-                             "weight_decay": [0.0, 1e-3, 1e-5], "noise_std": [0.0, 0.1, 0.05]}}
+    doc = {
+        **TINY,
+        "sweep": {
+            "mode": "zip",
+            "seed": [0, 3, 5],
+            "learning_rate": [1e-3, 4e-3, 2e-3],
+            "weight_decay": [0.0, 1e-3, 1e-5],
+            "noise_std": [0.0, 0.1, 0.05],
+        },
+    }
     members = [prepare_member(i, pt, c, tiny_ds) for i, (pt, c) in enumerate(member_configs(from_document(doc)))]
     assert len({m.group_key() for m in members}) == 1
     results = train_group(members, tiny_ds)
@@ -105,12 +123,21 @@ def test_member_equals_training_alone(tiny_ds):
         assert _max_rel(r.params, alone.params) < RTOL, r.member.overrides
         assert _max_rel(r.best_params, alone.best_params) < RTOL, r.member.overrides
         assert r.best_epoch == alone.best_epoch
-        np.testing.assert_allclose([h["train_loss"] for h in r.history], [h["train_loss"] for h in alone.history], rtol=1e-5)
+        np.testing.assert_allclose(
+            [h["train_loss"] for h in r.history], [h["train_loss"] for h in alone.history], rtol=1e-5
+        )
     # members differ from each other (the traced hyperparameters are not ignored); member 0 (plain)
     # equals training alone through the CLI test
-    assert _max_rel(results[0].params, results[1].params) > 1e-2 and _max_rel(results[2].params, results[1].params) > 1e-2
-    groups = {m.group_key() for m in (prepare_member(i, pt, c, tiny_ds) for i, (pt, c) in enumerate(
-        member_configs(from_document({**TINY, "sweep": {"model.window": [6, 8]}}))))}
+    assert (
+        _max_rel(results[0].params, results[1].params) > 1e-2 and _max_rel(results[2].params, results[1].params) > 1e-2
+    )
+    groups = {
+        m.group_key()
+        for m in (
+            prepare_member(i, pt, c, tiny_ds)
+            for i, (pt, c) in enumerate(member_configs(from_document({**TINY, "sweep": {"model.window": [6, 8]}})))
+        )
+    }
     assert len(groups) == 2
 
 
@@ -123,7 +150,8 @@ def test_cli_outputs_and_member_config_trains_alone(tmp_path, tiny_ds):
     data = tmp_path / "data"
     save(tiny_ds, data)
     cfg = tmp_path / "s.toml"
-    cfg.write_text(textwrap.dedent("""
+    cfg.write_text(
+        textwrap.dedent("""
         protocol = "sata"
         epochs = 2
         batch_size = 16
@@ -138,7 +166,8 @@ def test_cli_outputs_and_member_config_trains_alone(tmp_path, tiny_ds):
         [sweep]
         seed = [0, 1]
         loss_weights = [[1.0], [0.5]]
-    """))
+    """)
+    )
     out = tmp_path / "out"
     assert main(["sweep", "--config", str(cfg), "--data", str(data), "--out", str(out), "--quiet"]) == 0
     res = json.loads((out / "results.json").read_text())
@@ -149,7 +178,9 @@ def test_cli_outputs_and_member_config_trains_alone(tmp_path, tiny_ds):
     # a member's config.toml is accepted as it is by `jaxglove train`, and gives the member's model
     run = tmp_path / "alone"
     member = out / "members" / "3"
-    assert main(["train", "--config", str(member / "config.toml"), "--data", str(data), "--out", str(run), "--quiet"]) == 0
+    assert (
+        main(["train", "--config", str(member / "config.toml"), "--data", str(data), "--out", str(run), "--quiet"]) == 0
+    )
     assert (run / "config.toml").read_text() == (member / "config.toml").read_text()
     assert _max_rel(load_run(member).params, load_run(run).params) < RTOL
     assert res["members"][3]["config"]["loss_weights"] == [0.5] and res["members"][3]["config"]["seed"] == 1
@@ -190,8 +221,9 @@ print(json.dumps({"err": err, "n_dev": len(leaf.sharding.device_set), "shard_row
 def test_sharded_over_4_cpu_devices_equals_unsharded():
     doc = {**TINY, "epochs": 1, "sweep": {"seed": [0, 1, 2], "learning_rate": [1e-3, 3e-3]}}  # 6 members, padded to 8
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu"}
-    p = subprocess.run([sys.executable, "-c", SHARDED, json.dumps(doc)], env=env, capture_output=True, text=True,
-                       timeout=300, cwd=REPO)
+    p = subprocess.run(
+        [sys.executable, "-c", SHARDED, json.dumps(doc)], env=env, capture_output=True, text=True, timeout=300, cwd=REPO
+    )
     assert p.returncode == 0, p.stderr[-3000:]
     out = json.loads(p.stdout.strip().splitlines()[-1])
     assert out["n_dev"] == 4 and out["rows"] == 8 and out["shard_rows"] == [2, 2, 2, 2], out
@@ -218,11 +250,15 @@ print(json.dumps({"err": err, "n_dev": len(f.sharding.device_set), "rows": f.sha
 """
 
 
-@pytest.mark.skipif(not os.environ.get("JAXGLOVE_SLOW_TESTS"), reason="two MJX compiles, about 2 min on 2 cores: "
-                    "set JAXGLOVE_SLOW_TESTS=1")
+@pytest.mark.skipif(
+    not os.environ.get("JAXGLOVE_SLOW_TESTS"),
+    reason="two MJX compiles, about 2 min on 2 cores: set JAXGLOVE_SLOW_TESTS=1",
+)
 def test_plant_points_sharded_over_4_cpu_devices_equal_unsharded():
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu"}
-    p = subprocess.run([sys.executable, "-c", PLANT_SHARDED], env=env, capture_output=True, text=True, timeout=600, cwd=REPO)
+    p = subprocess.run(
+        [sys.executable, "-c", PLANT_SHARDED], env=env, capture_output=True, text=True, timeout=600, cwd=REPO
+    )
     assert p.returncode == 0, p.stderr[-3000:]
     out = json.loads(p.stdout.strip().splitlines()[-1])
     assert out["n_dev"] == 4 and out["rows"] == 4 and out["shard_rows"] == [1, 1, 1, 1], out

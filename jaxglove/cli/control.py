@@ -18,39 +18,73 @@ def add_parser(subparsers) -> None:
         "See docs/control.md.",
     )
     p.add_argument("--run", required=True, metavar="RUN", help="run directory (sata / bt: force; sgpn: position)")
-    p.add_argument("--object", default=None, help="object (sata: O1..O7, letter_cup, tennis_ball; bt: S1..S5; "
-                   "default O2 / S3)")
+    p.add_argument(
+        "--object", default=None, help="object (sata: O1..O7, letter_cup, tennis_ball; bt: S1..S5; default O2 / S3)"
+    )
     p.add_argument("--target", type=float, default=None, help="target force, N (default 4 for sata, 8 for bt)")
-    p.add_argument("--duration", type=float, default=None,
-                   help="length of the target step, s (default 8 for sata, 5 for bt)")
-    p.add_argument("--total", type=float, default=None,
-                   help="run length from the step's start, s; the target is 0 (release) after the step "
-                   "(default: step + 0 s for sata, + 2 s for bt)")
-    p.add_argument("--preload", default=None, metavar="F0,T0",
-                   help="approach before the step: hold F0 N for T0 s (the glove closes onto the object "
-                   "at the drive's speed, the contact stroke fed forward), then step; t90 and MAPE are "
-                   "timed from the step (default: none for sata, 0.5,2 for bt; '0,0' for none)")
-    p.add_argument("--gains", default=None, metavar="KP,KI,KD",
-                   help="PID gains in m/N, m/(N s), m s/N (default: the hand-tuned ones)")
-    p.add_argument("--deadband", type=float, default=None, metavar="N",
-                   help="PID error deadband, N: the command rests while the fed-back force is this close to the "
-                   "target (default 0.05 for sata, 0 for bt; 0: off)")
-    p.add_argument("--tune", action="store_true",
-                   help="also tune the gains by gradient through the closed loop (estimated feedback) and "
-                   "report them against the hand-tuned ones")
+    p.add_argument(
+        "--duration", type=float, default=None, help="length of the target step, s (default 8 for sata, 5 for bt)"
+    )
+    p.add_argument(
+        "--total",
+        type=float,
+        default=None,
+        help="run length from the step's start, s; the target is 0 (release) after the step "
+        "(default: step + 0 s for sata, + 2 s for bt)",
+    )
+    p.add_argument(
+        "--preload",
+        default=None,
+        metavar="F0,T0",
+        help="approach before the step: hold F0 N for T0 s (the glove closes onto the object "
+        "at the drive's speed, the contact stroke fed forward), then step; t90 and MAPE are "
+        "timed from the step (default: none for sata, 0.5,2 for bt; '0,0' for none)",
+    )
+    p.add_argument(
+        "--gains",
+        default=None,
+        metavar="KP,KI,KD",
+        help="PID gains in m/N, m/(N s), m s/N (default: the hand-tuned ones)",
+    )
+    p.add_argument(
+        "--deadband",
+        type=float,
+        default=None,
+        metavar="N",
+        help="PID error deadband, N: the command rests while the fed-back force is this close to the "
+        "target (default 0.05 for sata, 0 for bt; 0: off)",
+    )
+    p.add_argument(
+        "--tune",
+        action="store_true",
+        help="also tune the gains by gradient through the closed loop (estimated feedback) and "
+        "report them against the hand-tuned ones",
+    )
     p.add_argument("--tune-steps", type=int, default=12, help="Adam steps of --tune (default 12)")
     p.add_argument("--tune-horizon", type=float, default=3.0, help="seconds of the rollout --tune differentiates")
     p.add_argument("--tune-lr", type=float, default=0.05, help="Adam step on the log-gains (default 0.05)")
-    p.add_argument("--tune-mode", choices=("forward", "reverse"), default="forward",
-                   help="forward: jax.jacfwd, 3 tangents (default; compiles in minutes); reverse: jax.grad "
-                   "(works, the glove has no constraint rows, but its XLA compile is much slower on CPU)")
+    p.add_argument(
+        "--tune-mode",
+        choices=("forward", "reverse"),
+        default="forward",
+        help="forward: jax.jacfwd, 3 tangents (default; compiles in minutes); reverse: jax.grad "
+        "(works, the glove has no constraint rows, but its XLA compile is much slower on CPU)",
+    )
     p.add_argument("--seed", type=int, default=0, help="sensor noise seed")
-    p.add_argument("--positions", default=None, metavar="FILE",
-                   help="sgpn: target fingertip positions, CSV 'finger,x,y,z' or JSON {finger: [x, y, z]} (m)")
+    p.add_argument(
+        "--positions",
+        default=None,
+        metavar="FILE",
+        help="sgpn: target fingertip positions, CSV 'finger,x,y,z' or JSON {finger: [x, y, z]} (m)",
+    )
     p.add_argument("--data", default=None, metavar="DIR", help="sgpn: take the targets from a test trial of this data")
     p.add_argument("--trial", type=int, default=None, help="sgpn --data: trial index (default: first test trial)")
-    p.add_argument("--sample", type=int, default=None,
-                   help="sgpn --data: sample of the trial (default: the one of highest pressure)")
+    p.add_argument(
+        "--sample",
+        type=int,
+        default=None,
+        help="sgpn --data: sample of the trial (default: the one of highest pressure)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", default=None, metavar="FILE", help="force control: write the plot here (png)")
     p.set_defaults(func=run)
@@ -103,13 +137,15 @@ def _force(args, variant) -> int:
     if args.deadband is not None and not args.deadband >= 0:
         raise JaxgloveError(f"--deadband must be >= 0 N, got {args.deadband:g}")
     hand = _numbers(args.gains, "--gains", "KP,KI,KD") if args.gains else control.HAND_GAINS[variant]
-    res = control.force_control(run, obj, target, hold, total, gains=hand, seed=args.seed, preload=preload,
-                                deadband=args.deadband)
+    res = control.force_control(
+        run, obj, target, hold, total, gains=hand, seed=args.seed, preload=preload, deadband=args.deadband
+    )
     out = {k: v for k, v in res.items() if k != "traces"}
     if args.tune:
         tuned, hist = _tune(args, run, obj, target, hold, hand, preload)
-        res_t = control.force_control(run, obj, target, hold, total, gains=tuned, seed=args.seed, preload=preload,
-                                      deadband=args.deadband)
+        res_t = control.force_control(
+            run, obj, target, hold, total, gains=tuned, seed=args.seed, preload=preload, deadband=args.deadband
+        )
         out["tuned"] = {"gains": res_t["gains"], "metrics": res_t["metrics"], "loss_history": hist}
     if args.plot:
         control.plot_control(res_t if args.tune else res, args.plot)
@@ -130,9 +166,18 @@ def _tune(args, run, obj, target, hold, hand, preload):
     horizon = min(hold, args.tune_horizon)
     pp, tgt, th, pid = control.case_setup(run.variant, obj, target, horizon, horizon, preload)
     spec = control.LoopSpec(run.variant, run.model.predict, run.normalizer, run.window, feedback="estimate", pid=pid)
-    gains, hist = control.tune_gains(spec, pp, run.params, control.PIDGains(*map(jnp.float32, hand)), tgt, th,
-                                     jax.random.key(args.seed + 1), steps=args.tune_steps, mode=args.tune_mode,
-                                     learning_rate=args.tune_lr)
+    gains, hist = control.tune_gains(
+        spec,
+        pp,
+        run.params,
+        control.PIDGains(*map(jnp.float32, hand)),
+        tgt,
+        th,
+        jax.random.key(args.seed + 1),
+        steps=args.tune_steps,
+        mode=args.tune_mode,
+        learning_rate=args.tune_lr,
+    )
     return tuple(float(v) for v in gains), hist
 
 
@@ -142,18 +187,28 @@ def _f(v, nd=3):
 
 def _print(out):
     pre = out["preload"]
-    approach = (f" after a {pre['time_s']:g} s approach to {pre['force']:g} N (contact stroke "
-                f"{1e3 * out['command_offset_m']:.1f} mm fed forward)") if pre["time_s"] > 0 else ""
-    print(f"{out['variant']} force control, object {out['object']}, {out['target']:g} N for {out['hold_s']:g} s"
-          f"{approach} ({out['rate_hz']:g} Hz)")
+    approach = (
+        (
+            f" after a {pre['time_s']:g} s approach to {pre['force']:g} N (contact stroke "
+            f"{1e3 * out['command_offset_m']:.1f} mm fed forward)"
+        )
+        if pre["time_s"] > 0
+        else ""
+    )
+    print(
+        f"{out['variant']} force control, object {out['object']}, {out['target']:g} N for {out['hold_s']:g} s"
+        f"{approach} ({out['rate_hz']:g} Hz)"
+    )
     rows = [("hand", out["gains"], out["metrics"])]
     if "tuned" in out:
         rows.append(("tuned", out["tuned"]["gains"], out["tuned"]["metrics"]))
     for name, g, ms in rows:
         print(f"  {name} gains kp {g['kp']:.4g} m/N, ki {g['ki']:.4g} m/(N s), kd {g['kd']:.4g} m s/N")
         for fb, m in ms.items():
-            print(f"    {fb:>8} feedback: t90 {_f(m['t90_s'], 2)} s, RMSE {_f(m['rmse'])} N, MAPE {_f(m['mape'], 2)} % "
-                  f"after reaching; overshoot {_f(m['overshoot'])} N; estimator RMSE {_f(m['estimate_rmse'])} N")
+            print(
+                f"    {fb:>8} feedback: t90 {_f(m['t90_s'], 2)} s, RMSE {_f(m['rmse'])} N, MAPE {_f(m['mape'], 2)} % "
+                f"after reaching; overshoot {_f(m['overshoot'])} N; estimator RMSE {_f(m['estimate_rmse'])} N"
+            )
     if "plot" in out:
         print(f"  plot: {out['plot']}")
 
@@ -175,8 +230,12 @@ def _position(args) -> int:
         mask = None
         extra = {"data": args.data, "trial": trial, "sample": sample}
         ref = ds.x[ds.trial_slice(trial)][sample]
-    res = {**control.position_control(args.run, targets, mask, seed=args.seed,
-                                      reference_pressures=None if args.positions else ref), **extra}
+    res = {
+        **control.position_control(
+            args.run, targets, mask, seed=args.seed, reference_pressures=None if args.positions else ref
+        ),
+        **extra,
+    }
     if args.json:
         print(json.dumps(res))
         return 0

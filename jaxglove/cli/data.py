@@ -34,8 +34,10 @@ def add_parser(subparsers) -> None:
     i.add_argument("--protocol", required=True, metavar="P", help="sata, bt or sgpn: which channels")
     i.add_argument("--out", required=True, metavar="DIR", help="output dataset directory (new or empty)")
     i.add_argument("--rate", type=float, default=None, metavar="HZ", help="sampling rate (default: the protocol's)")
-    i.add_argument("--columns", default=None, metavar="MAP.toml", help="column-name mapping: [columns] yours = \"ours\"")
-    i.add_argument("--window", type=int, default=None, metavar="T", help="minimum trial length (default: the protocol's window)")
+    i.add_argument("--columns", default=None, metavar="MAP.toml", help='column-name mapping: [columns] yours = "ours"')
+    i.add_argument(
+        "--window", type=int, default=None, metavar="T", help="minimum trial length (default: the protocol's window)"
+    )
     i.set_defaults(func=run_import)
 
     n = sub.add_parser("info", help="summarise a dataset directory")

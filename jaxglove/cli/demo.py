@@ -62,8 +62,10 @@ def run(args: argparse.Namespace) -> int:
 
     rng = np.random.default_rng(args.seed)
     key = jax.random.key(args.seed)
-    print(f"jaxglove demo: {len(names)} estimators, batch {args.batch}, jax {jax.__version__} on "
-          f"{jax.devices()[0].platform}{' (quick sizes)' if args.quick else ''}")
+    print(
+        f"jaxglove demo: {len(names)} estimators, batch {args.batch}, jax {jax.__version__} on "
+        f"{jax.devices()[0].platform}{' (quick sizes)' if args.quick else ''}"
+    )
     header = f"{'model':<15} {'params':>14} {'window':>8} {'output':>10} {'compile s':>10} {'ms/batch':>10}"
     print(header)
     print("-" * len(header))
@@ -78,6 +80,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             params = model.init(key)
         if name == "rf":
+
             def batch(p, xs, _m=model):
                 return _m.predict(p, xs)
         else:

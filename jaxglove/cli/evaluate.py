@@ -18,8 +18,13 @@ def add_parser(subparsers) -> None:
     p.add_argument("--data", required=True, metavar="DIR", help="dataset directory")
     p.add_argument("--split", default="test", help="split to evaluate (default: test)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--mape-min", type=float, default=None, metavar="Y",
-                   help="leave samples with |y| < Y out of MAPE (default 0.5, in the target's unit)")
+    p.add_argument(
+        "--mape-min",
+        type=float,
+        default=None,
+        metavar="Y",
+        help="leave samples with |y| < Y out of MAPE (default 0.5, in the target's unit)",
+    )
     p.add_argument("--which", choices=("best", "latest"), default="best", help="checkpoint (default: best)")
     p.set_defaults(func=run)
 
@@ -41,26 +46,41 @@ def run(args: argparse.Namespace) -> int:
         return 0
     u = res["unit"]
     print(f"{res['model']} on {args.split}: {res['n_windows']} windows of {res['n_trials']} trials")
-    print(f"  RMSE {_fmt(res['rmse'])} {u}   MAE {_fmt(res['mae'])} {u}   MAPE {_fmt(res['mape'], 1)} % "
-          f"(|y| >= {res['mape_min_abs']} {u})")
+    print(
+        f"  RMSE {_fmt(res['rmse'])} {u}   MAE {_fmt(res['mae'])} {u}   MAPE {_fmt(res['mape'], 1)} % "
+        f"(|y| >= {res['mape_min_abs']} {u})"
+    )
     for name, m in list(res["targets"].items())[1:]:
         if "fingertips" not in res:
             print(f"  {name}: RMSE {_fmt(m['rmse'])}  MAE {_fmt(m['mae'])}  MAPE {_fmt(m['mape'], 1)} %")
     print("  per object (RMSE): " + ", ".join(f"{k} {_fmt(v['rmse'])}" for k, v in res["per_object"].items()))
     if "per_force_range" in res:
-        print("  per force range (RMSE): " + ", ".join(
-            f"[{b['lo']:g},{b['hi']:g}) {_fmt(b['rmse'])}" for b in res["per_force_range"] if b["n"]))
+        print(
+            "  per force range (RMSE): "
+            + ", ".join(f"[{b['lo']:g},{b['hi']:g}) {_fmt(b['rmse'])}" for b in res["per_force_range"] if b["n"])
+        )
     if "per_angle_range" in res:
-        print("  per bending range, deg (RMSE): " + ", ".join(
-            f"[{b['lo'] or 0:g},{'inf' if b['hi'] is None else format(b['hi'], 'g')}) {_fmt(b['rmse'])}"
-            for b in res["per_angle_range"] if b["n"]))
+        print(
+            "  per bending range, deg (RMSE): "
+            + ", ".join(
+                f"[{b['lo'] or 0:g},{'inf' if b['hi'] is None else format(b['hi'], 'g')}) {_fmt(b['rmse'])}"
+                for b in res["per_angle_range"]
+                if b["n"]
+            )
+        )
     if "bending_change" in res:
         b = res["bending_change"]
-        print(f"  {b['k']} windows of smallest / largest cumulative bending change: RMSE {_fmt(b['smallest'])} / {_fmt(b['largest'])}")
+        print(
+            f"  {b['k']} windows of smallest / largest cumulative bending change: RMSE {_fmt(b['smallest'])} / {_fmt(b['largest'])}"
+        )
     if "fingertips" in res:
         fu = res.get("fingertip_unit", "")
         print(f"  fingertip        max err   RMSE   distance  NRMSE ({fu})")
         for k, v in res["fingertips"].items():
-            print(f"  {k:<14} {_fmt(v['max_error'], 2):>8} {_fmt(v['rmse'], 2):>7} {_fmt(v['distance'], 2):>9} {_fmt(v['nrmse'], 2):>6} %")
-    print("  worst trials: " + ", ".join(f"#{t['trial']} ({t['object']}) {_fmt(t['rmse'])}" for t in res["worst_trials"]))
+            print(
+                f"  {k:<14} {_fmt(v['max_error'], 2):>8} {_fmt(v['rmse'], 2):>7} {_fmt(v['distance'], 2):>9} {_fmt(v['nrmse'], 2):>6} %"
+            )
+    print(
+        "  worst trials: " + ", ".join(f"#{t['trial']} ({t['object']}) {_fmt(t['rmse'])}" for t in res["worst_trials"])
+    )
     return 0

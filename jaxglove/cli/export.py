@@ -18,8 +18,13 @@ def add_parser(subparsers) -> None:
     p.add_argument("run_dir", metavar="RUN", help="run directory (jaxglove train)")
     p.add_argument("--out", required=True, metavar="FILE", help="artifact to write (e.g. sata.jgx)")
     p.add_argument("--which", choices=("best", "latest"), default="best", help="checkpoint (default: best)")
-    p.add_argument("--platform", action="append", default=None, metavar="P",
-                   help="jax.export platform (repeatable; default: this machine's, e.g. cpu)")
+    p.add_argument(
+        "--platform",
+        action="append",
+        default=None,
+        metavar="P",
+        help="jax.export platform (repeatable; default: this machine's, e.g. cpu)",
+    )
     p.add_argument("--json", action="store_true", help="print the artifact's meta.json")
     p.set_defaults(func=run)
 
@@ -32,6 +37,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({"file": str(path), **{k: v for k, v in meta.items() if k != "normalizer"}}))
     else:
-        print(f"wrote {path}: {meta['model']}, window {meta['window']}, inputs {', '.join(meta['inputs'])} "
-              f"-> {', '.join(meta['targets'])} ({', '.join(meta['platforms'])})")
+        print(
+            f"wrote {path}: {meta['model']}, window {meta['window']}, inputs {', '.join(meta['inputs'])} "
+            f"-> {', '.join(meta['targets'])} ({', '.join(meta['platforms'])})"
+        )
     return 0

@@ -27,12 +27,23 @@ def add_parser(subparsers) -> None:
     p.add_argument("--epochs", type=int, default=10, help="fine-tuning epochs (default 10)")
     p.add_argument("--learning-rate", type=float, default=None, help="fine-tuning step size (default 0.3 x the run's)")
     p.add_argument("--max-iter", type=int, default=30, help="plant-fit iterations per stage (default 30)")
-    p.add_argument("--starts", type=int, default=1, metavar="K", help="vmapped starting points of the plant fit (default 1)")
-    p.add_argument("--scale", default="sensor", choices=("sensor", "std", "noise"),
-                   help="residual scale of the plant fit (default sensor: the plant's sensor-noise model; see jaxglove sysid)")
-    p.add_argument("--single-stage", action="store_true",
-                   help="fit all parameters at once (default: the plant's own parameters first, then all)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the fine-tuning (the re-simulation: the data's + 1 + seed)")
+    p.add_argument(
+        "--starts", type=int, default=1, metavar="K", help="vmapped starting points of the plant fit (default 1)"
+    )
+    p.add_argument(
+        "--scale",
+        default="sensor",
+        choices=("sensor", "std", "noise"),
+        help="residual scale of the plant fit (default sensor: the plant's sensor-noise model; see jaxglove sysid)",
+    )
+    p.add_argument(
+        "--single-stage",
+        action="store_true",
+        help="fit all parameters at once (default: the plant's own parameters first, then all)",
+    )
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of the fine-tuning (the re-simulation: the data's + 1 + seed)"
+    )
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.set_defaults(func=run)
 
@@ -57,15 +68,29 @@ def run(args: argparse.Namespace) -> int:
         if not quiet:
             print(msg, file=sys.stderr)
 
-    res = sysid.recalibrate(args.run_dir, ds, trials=args.trials, names=names, epochs=args.epochs,
-                            learning_rate=args.learning_rate, max_iter=args.max_iter, starts=args.starts,
-                            scale=args.scale, staged=not args.single_stage, seed=args.seed, out=args.out, progress=say)
+    res = sysid.recalibrate(
+        args.run_dir,
+        ds,
+        trials=args.trials,
+        names=names,
+        epochs=args.epochs,
+        learning_rate=args.learning_rate,
+        max_iter=args.max_iter,
+        starts=args.starts,
+        scale=args.scale,
+        staged=not args.single_stage,
+        seed=args.seed,
+        out=args.out,
+        progress=say,
+    )
     if args.json:
         print(json.dumps({k: res[k] for k in ("before", "after", "overrides", "fit_trials", "eval_trials")}))
     else:
         b, a = res["before"], res["after"]
-        print(f"repeatability on {b['n_trials']} held-out repeat trials: RMSE {b['rmse']:.4g} -> {a['rmse']:.4g} N, "
-              f"MAE {b['mae']:.4g} -> {a['mae']:.4g} N")
+        print(
+            f"repeatability on {b['n_trials']} held-out repeat trials: RMSE {b['rmse']:.4g} -> {a['rmse']:.4g} N, "
+            f"MAE {b['mae']:.4g} -> {a['mae']:.4g} N"
+        )
         print("fitted plant: " + ", ".join(f"{k}={v:.4g}" for k, v in res["overrides"].items()))
         print(f"wrote {args.out}/result.json, fit.png, run/")
     return 0

@@ -21,11 +21,19 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("paper", metavar="{sata,bt,sgpn}", help="which paper")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    p.add_argument("--quick", action="store_true", help="CPU-sized: quick dataset, fewer epochs, larger stride, smaller nets")
+    p.add_argument(
+        "--quick", action="store_true", help="CPU-sized: quick dataset, fewer epochs, larger stride, smaller nets"
+    )
     p.add_argument("--data", default=None, metavar="DIR", help="use this dataset instead of simulating")
     p.add_argument("--models", default=None, metavar="LIST", help="comma-separated subset of the paper's models")
-    p.add_argument("--set", action="append", default=[], dest="overrides", metavar="KEY=VALUE",
-                   help="config override for every model (after --quick's), e.g. epochs=3; repeatable")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        dest="overrides",
+        metavar="KEY=VALUE",
+        help="config override for every model (after --quick's), e.g. epochs=3; repeatable",
+    )
     p.add_argument("--seed", type=int, default=0, help="protocol seed when simulating (default 0)")
     p.add_argument("--no-t-study", action="store_true", help="skip the SATA T = 20/40/60 study")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -56,18 +64,33 @@ def run(args: argparse.Namespace) -> int:
             bar.set_postfix_str(f"{info['model']}")
         elif stage == "epoch":
             loss = info.get("train_loss")
-            bar.set_postfix_str(f"{info['model']} epoch {info['epoch'] + 1} loss {loss:.4g}" if loss == loss and loss is not None
-                                else f"{info['model']} fitted")
+            bar.set_postfix_str(
+                f"{info['model']} epoch {info['epoch'] + 1} loss {loss:.4g}"
+                if loss == loss and loss is not None
+                else f"{info['model']} fitted"
+            )
         elif stage in ("done", "t_done"):
             bar.update(1)
+
     try:
-        res = reproduce(args.paper, args.out, quick=args.quick, data=args.data, models=models,
-                        overrides=args.overrides, seed=args.seed, t_study=not args.no_t_study, progress_fn=progress)
+        res = reproduce(
+            args.paper,
+            args.out,
+            quick=args.quick,
+            data=args.data,
+            models=models,
+            overrides=args.overrides,
+            seed=args.seed,
+            t_study=not args.no_t_study,
+            progress_fn=progress,
+        )
     finally:
         if bar is not None:
             bar.close()
     for k, v in res["models"].items():
-        print(f"{k:<16} RMSE {v['rmse']:.4f}  MAE {v['mae']:.4f}  MAPE {v['mape'] if v['mape'] is None else round(v['mape'], 1)}")
+        print(
+            f"{k:<16} RMSE {v['rmse']:.4f}  MAE {v['mae']:.4f}  MAPE {v['mape'] if v['mape'] is None else round(v['mape'], 1)}"
+        )
     for k, v in res.get("orderings", {}).items():
         print(f"{k}: {'-' if v is None else ('holds' if v else 'does NOT hold')}")
     print(f"{args.out}: results.json, tables.md, figures ({res['wall_time_s'].get('total_s', 0):.0f} s)")

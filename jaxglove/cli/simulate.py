@@ -55,7 +55,7 @@ def parse_overrides(items: list[str]) -> dict[str, float]:
             raise JaxgloveError(f"--set {item}: value '{value}' is not a number") from None
         if not math.isfinite(v):
             raise JaxgloveError(f"--set {item}: value must be finite")
-        out[key[len("plant."):]] = v
+        out[key[len("plant.") :]] = v
     return out
 
 

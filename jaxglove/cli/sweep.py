@@ -23,11 +23,20 @@ def add_parser(subparsers) -> None:
     p.add_argument("--data", metavar="DIR", default=None, help="dataset directory (training sweep)")
     p.add_argument("--run", metavar="RUN", default=None, help="trained run directory (plant sweep)")
     p.add_argument("--out", required=True, metavar="OUT", help="output directory (new or empty)")
-    p.add_argument("--set", action="append", default=[], dest="overrides", metavar="KEY=VALUE",
-                   help="override a key of the base config for every member (epochs=3); repeatable")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        dest="overrides",
+        metavar="KEY=VALUE",
+        help="override a key of the base config for every member (epochs=3); repeatable",
+    )
     p.add_argument("--split", default="test", help="split evaluated (training sweep; default test)")
-    p.add_argument("--no-runs", action="store_true",
-                   help="write only members/<i>/config.toml, not full run directories with checkpoints")
+    p.add_argument(
+        "--no-runs",
+        action="store_true",
+        help="write only members/<i>/config.toml, not full run directories with checkpoints",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -47,8 +56,10 @@ def run(args: argparse.Namespace) -> int:
         from jaxglove.sweep.plant import run_plant_sweep
 
         res = run_plant_sweep(spec.plant, args.run, out, progress=not args.quiet)
-        print(f"{out}: {len(res['points'])} plant grid points; RMSE {res['summary']['rmse_min']:.4g}.."
-              f"{res['summary']['rmse_max']:.4g} {res['unit']} (results.json, table.md, heatmap.png)")
+        print(
+            f"{out}: {len(res['points'])} plant grid points; RMSE {res['summary']['rmse_min']:.4g}.."
+            f"{res['summary']['rmse_max']:.4g} {res['unit']} (results.json, table.md, heatmap.png)"
+        )
         return 0
     if args.data is None:
         raise JaxgloveError("a training sweep needs --data DIR (or --run RUN for a [plant] sweep)")
@@ -58,10 +69,19 @@ def run(args: argparse.Namespace) -> int:
     from jaxglove.sweep.models import run_sweep
 
     dataset = load(args.data)
-    res = run_sweep(spec, dataset, out, overrides=args.overrides, split=args.split, write_runs=not args.no_runs,
-                    progress=not args.quiet)
+    res = run_sweep(
+        spec,
+        dataset,
+        out,
+        overrides=args.overrides,
+        split=args.split,
+        write_runs=not args.no_runs,
+        progress=not args.quiet,
+    )
     ok = [m["metrics"]["rmse"] for m in res["members"] if m["metrics"].get("rmse") is not None]
     rng = f"; test RMSE {min(ok):.4g}..{max(ok):.4g}" if ok else ""
-    print(f"{out}: {len(res['members'])} members in {len(res['groups'])} compiled group(s), "
-          f"{res['wall_s']:.1f} s{rng} (results.json, table.md, sweep.png)")
+    print(
+        f"{out}: {len(res['members'])} members in {len(res['groups'])} compiled group(s), "
+        f"{res['wall_s']:.1f} s{rng} (results.json, table.md, sweep.png)"
+    )
     return 0

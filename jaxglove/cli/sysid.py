@@ -22,16 +22,22 @@ def add_parser(subparsers) -> None:
         "Writes OUT/result.json and OUT/fit.png. See docs/sysid.md.",
     )
     p.add_argument("data", nargs="?", metavar="DIR", help="dataset directory (sata or bt protocol)")
-    p.add_argument("--fit", default=None, metavar="NAMES", help="comma-separated parameter names, e.g. mu,tendon_stiffness")
+    p.add_argument(
+        "--fit", default=None, metavar="NAMES", help="comma-separated parameter names, e.g. mu,tendon_stiffness"
+    )
     p.add_argument("--out", default=None, metavar="OUT", help="output directory (result.json, fit.png)")
     p.add_argument("--json", action="store_true", help='print {"params", "stderr", "cost"} as JSON on stdout')
     p.add_argument("--trials", type=int, default=None, metavar="N", help="fit N trials (evenly spaced; default all)")
     p.add_argument("--split", default=None, help="only trials of this split (train, test, repeat, ...)")
     p.add_argument("--objects", default=None, metavar="LIST", help="only trials of these objects, e.g. O4")
     p.add_argument("--channels", default=None, metavar="LIST", help="residual channels (default: all sensors)")
-    p.add_argument("--scale", default="sensor", choices=("sensor", "std", "noise"),
-                   help="residual scale: the plant's sensor-noise model per sample (default; after a "
-                        "prefit with std), the channel's std, or a noise estimate from the data")
+    p.add_argument(
+        "--scale",
+        default="sensor",
+        choices=("sensor", "std", "noise"),
+        help="residual scale: the plant's sensor-noise model per sample (default; after a "
+        "prefit with std), the channel's std, or a noise estimate from the data",
+    )
     p.add_argument("--method", default="lm", choices=_METHODS, help="solver (default lm)")
     p.add_argument("--starts", type=int, default=1, metavar="K", help="vmapped starting points (default 1)")
     p.add_argument("--max-iter", type=int, default=30, help="solver iterations (default 30)")
@@ -100,15 +106,29 @@ def run(args: argparse.Namespace) -> int:
         if not quiet:
             print(f"  iteration {it}: cost {cost:.6g}", file=sys.stderr)
 
-    res = sysid.fit(ds, names, args.trials, method=args.method, starts=args.starts, split=args.split,
-                    objects=_names(args.objects, "--objects"), channels=_names(args.channels, "--channels"),
-                    scale=args.scale, init=init, seed=args.seed, max_iter=args.max_iter, progress_fn=progress)
+    res = sysid.fit(
+        ds,
+        names,
+        args.trials,
+        method=args.method,
+        starts=args.starts,
+        split=args.split,
+        objects=_names(args.objects, "--objects"),
+        channels=_names(args.channels, "--channels"),
+        scale=args.scale,
+        init=init,
+        seed=args.seed,
+        max_iter=args.max_iter,
+        progress_fn=progress,
+    )
     d = sysid.write_report(res, Path(args.out), plot=not args.no_plot)
     if args.json:
         print(json.dumps({"params": d["params"], "stderr": d["stderr"], "cost": d["cost"]}))
     else:
-        print(f"fitted {len(res.trials)} trials ({', '.join(res.objects)}), {res.method}, "
-              f"{res.iterations} iterations, cost {res.cost:.6g}")
+        print(
+            f"fitted {len(res.trials)} trials ({', '.join(res.objects)}), {res.method}, "
+            f"{res.iterations} iterations, cost {res.cost:.6g}"
+        )
         for k, v in res.params.items():
             print(f"  {k} = {v:.6g} +- {res.stderr[k]:.3g}")
         print("  residual RMS: " + ", ".join(f"{c} {v:.4g}" for c, v in res.rms.items()))

@@ -17,12 +17,22 @@ def add_parser(subparsers) -> None:
         "'train' split of a dataset directory. Writes RUN/config.toml, run.json, metrics.jsonl and orbax "
         "checkpoints (latest and best by validation loss). --resume continues a killed run exactly.",
     )
-    p.add_argument("--config", metavar="TOML", default=None, help="training config (configs/<model>.toml); "
-                   "with --resume the run's own config.json is the default")
+    p.add_argument(
+        "--config",
+        metavar="TOML",
+        default=None,
+        help="training config (configs/<model>.toml); with --resume the run's own config.json is the default",
+    )
     p.add_argument("--data", required=True, metavar="DIR", help="dataset directory (jaxglove simulate / data import)")
     p.add_argument("--out", required=True, metavar="RUN", help="run directory (new, or the run to --resume)")
-    p.add_argument("--set", action="append", default=[], dest="overrides", metavar="KEY=VALUE",
-                   help="override a config key, dotted (epochs=8, seed=3, model.hidden_size=64); repeatable")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        dest="overrides",
+        metavar="KEY=VALUE",
+        help="override a config key, dotted (epochs=8, seed=3, model.hidden_size=64); repeatable",
+    )
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -67,11 +77,21 @@ def run(args: argparse.Namespace) -> int:
 
     options = {k: v for k, v in to_dict(cfg).items() if k not in ("model", "epochs", "protocol")}
     try:
-        res = train(dataset, model=cfg.model, epochs=cfg.epochs, protocol=cfg.protocol, run_dir=out,
-                    resume=args.resume, progress_fn=progress, **options)
+        res = train(
+            dataset,
+            model=cfg.model,
+            epochs=cfg.epochs,
+            protocol=cfg.protocol,
+            run_dir=out,
+            resume=args.resume,
+            progress_fn=progress,
+            **options,
+        )
     finally:
         if bar is not None:
             bar.close()
-    print(f"{out}: best epoch {res.best_epoch} (validation loss {res.best_val_loss:.4g}); "
-          f"evaluate with: jaxglove evaluate {out} --data {args.data}")
+    print(
+        f"{out}: best epoch {res.best_epoch} (validation loss {res.best_val_loss:.4g}); "
+        f"evaluate with: jaxglove evaluate {out} --data {args.data}"
+    )
     return 0

@@ -35,8 +35,8 @@ import math
 import os
 import sys
 import tempfile
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -230,8 +230,7 @@ def _read_file(
                     )
                 if canon in seen:
                     raise JaxgloveError(
-                        f"{name}: row {header_line}, column '{canon}': duplicate column "
-                        f"('{seen[canon]}' and '{user}')"
+                        f"{name}: row {header_line}, column '{canon}': duplicate column ('{seen[canon]}' and '{user}')"
                     )
                 seen[canon] = user
                 cols.append(canon)

@@ -19,8 +19,9 @@ import json
 import os
 import shutil
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -119,7 +120,7 @@ class Dataset:
             return self.y[:, self.target_names.index(name)]
         raise JaxgloveError(f"no channel '{name}' in this {self.protocol} dataset")
 
-    def select(self, trial_ids: Sequence[int]) -> "Dataset":
+    def select(self, trial_ids: Sequence[int]) -> Dataset:
         """A new dataset holding only the given trials, in that order."""
         trial_ids = [int(i) for i in trial_ids]
         if not trial_ids:

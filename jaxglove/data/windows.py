@@ -7,7 +7,7 @@ row index of every window's last step, and ``gather`` cuts the windows out of th
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
@@ -95,7 +95,7 @@ class Normalizer:
     y_std: jax.Array
 
     @classmethod
-    def fit(cls, x: np.ndarray, y: np.ndarray, rows: np.ndarray | None = None, eps: float = 1e-8) -> "Normalizer":
+    def fit(cls, x: np.ndarray, y: np.ndarray, rows: np.ndarray | None = None, eps: float = 1e-8) -> Normalizer:
         """Fits mean and std on ``x[rows]``, ``y[rows]`` (all rows if None); constant channels get std 1."""
         xs = x if rows is None else x[rows]
         ys = y if rows is None else y[rows]
@@ -124,5 +124,5 @@ class Normalizer:
         return {k: np.asarray(getattr(self, k)).tolist() for k in ("x_mean", "x_std", "y_mean", "y_std")}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Normalizer":
+    def from_dict(cls, d: dict) -> Normalizer:
         return cls(**{k: jnp.asarray(np.asarray(d[k], np.float32)) for k in ("x_mean", "x_std", "y_mean", "y_std")})

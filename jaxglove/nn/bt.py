@@ -61,7 +61,7 @@ def bending_gradient(x: Float[Array, "t f"], bending_index: int = 6) -> Float[Ar
     return grad * jnp.arange(1, t + 1, dtype=x.dtype) / t
 
 
-def bending_term(g: Float[Array, "..."], rho: Float[Array, ""], eps: float = 1e-3) -> Float[Array, "..."]:
+def bending_term(g: Float[Array, ...], rho: Float[Array, ""], eps: float = 1e-3) -> Float[Array, ...]:
     """The BT term ``BT = g^rho``, made real and smooth for negative ``g``.
 
     The paper's ``(grad x_t^(7) * t_i / T)^rho`` is undefined for a negative base and a non-integer
@@ -131,7 +131,10 @@ def bt_lstm_cell(
 
 
 def bt_lstm_layer(
-    params: BTLSTMLayer, xs: Float[Array, "t f"], g: Float[Array, " t"], eps: float = 1e-3,
+    params: BTLSTMLayer,
+    xs: Float[Array, "t f"],
+    g: Float[Array, " t"],
+    eps: float = 1e-3,
     unroll: int | bool = 1,
 ) -> Float[Array, "t h"]:
     """Runs `bt_lstm_cell` over a sequence by ``jax.lax.scan``, the input projection hoisted.
@@ -200,8 +203,14 @@ class BTLSTMConfig:
     schedule: str = "layers"
 
 
-def bt_lstm(params: BTLSTMParams, x: Float[Array, "t f"], bending_index: int = 6, eps: float = 1e-3,
-            unroll: int | bool = 1, schedule: str = "layers") -> Float[Array, " y"]:
+def bt_lstm(
+    params: BTLSTMParams,
+    x: Float[Array, "t f"],
+    bending_index: int = 6,
+    eps: float = 1e-3,
+    unroll: int | bool = 1,
+    schedule: str = "layers",
+) -> Float[Array, " y"]:
     """BT-LSTM on one unbatched window: stacked BT-LSTM layers, FC on the last hidden state.
 
     The ``"wavefront"`` schedule runs the ``L`` layers as one BT-LSTM recurrence of width ``L H``
@@ -227,8 +236,9 @@ def bt_lstm(params: BTLSTMParams, x: Float[Array, "t f"], bending_index: int = 6
     if schedule == "wavefront":
         n, h = len(params.layers), params.layers[0].w_hh.shape[1]
         w, zx = wavefront_system(params.layers, x, None)
-        bts = jnp.stack([jnp.pad(bending_term(g, rho(layer), eps), (l, n - 1 - l))
-                         for l, layer in enumerate(params.layers)], 1)
+        bts = jnp.stack(
+            [jnp.pad(bending_term(g, rho(layer), eps), (l, n - 1 - l)) for l, layer in enumerate(params.layers)], 1
+        )
         return dense(params.head, _bt_recurrence(w, zx, jnp.repeat(bts, h, 1), unroll)[-1, (n - 1) * h :])
     if schedule != "layers":
         raise ValueError(f"schedule must be one of {SCHEDULES}, got {schedule!r}")

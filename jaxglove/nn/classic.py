@@ -154,8 +154,12 @@ def build_rf(cfg: RFConfig) -> Model:
 
         del key
         return RandomForestRegressor(
-            n_estimators=cfg.n_estimators, max_depth=cfg.max_depth, min_samples_leaf=cfg.min_samples_leaf,
-            max_features=cfg.max_features, random_state=cfg.seed, n_jobs=cfg.n_jobs,
+            n_estimators=cfg.n_estimators,
+            max_depth=cfg.max_depth,
+            min_samples_leaf=cfg.min_samples_leaf,
+            max_features=cfg.max_features,
+            random_state=cfg.seed,
+            n_jobs=cfg.n_jobs,
         )
 
     def fit(x: Any, y: Any) -> Any:
@@ -163,8 +167,7 @@ def build_rf(cfg: RFConfig) -> Model:
         y = np.asarray(y).reshape(x.shape[0], -1)
         if x.shape[1:] != (cfg.window, cfg.num_features) or y.shape[1] != k:
             raise JaxgloveError(
-                f"rf.fit: expected x [N, {cfg.window}, {cfg.num_features}] and y [N, {k}], "
-                f"got {x.shape} and {y.shape}"
+                f"rf.fit: expected x [N, {cfg.window}, {cfg.num_features}] and y [N, {k}], got {x.shape} and {y.shape}"
             )
         est = init(None)
         est.fit(x.reshape(x.shape[0], -1), y[:, 0] if k == 1 else y)

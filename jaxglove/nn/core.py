@@ -8,7 +8,8 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -56,8 +57,8 @@ class ForceStiffness(NamedTuple):
       stiffness: estimated object stiffness ``s_hat``, ``[1]``.
     """
 
-    force: Float[Array, "1"]
-    stiffness: Float[Array, "1"]
+    force: Float[Array, 1]
+    stiffness: Float[Array, 1]
 
 
 class Dense(NamedTuple):
@@ -101,7 +102,7 @@ def _sample(key: Array, spec: Any, dtype: Any) -> Any:
     out, start = [], 0
     for leaf, n in zip(leaves, sizes):
         if isinstance(leaf, Uniform):
-            out.append(u[start:start + n].reshape(leaf.shape) * jnp.asarray(leaf.bound, dtype))
+            out.append(u[start : start + n].reshape(leaf.shape) * jnp.asarray(leaf.bound, dtype))
         else:
             out.append(jnp.full(leaf.shape, leaf.value, dtype))
         start += n

@@ -41,8 +41,7 @@ class Estimator(nnx.Module):
 
     model_name: str = ""
 
-    def __init__(self, name: str | None = None, *, rngs: nnx.Rngs | None = None, params: Any = None,
-                 **overrides: Any):
+    def __init__(self, name: str | None = None, *, rngs: nnx.Rngs | None = None, params: Any = None, **overrides: Any):
         self.model: Model = get_model(name or self.model_name, **overrides)
         if params is None:
             if rngs is None:

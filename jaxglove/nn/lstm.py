@@ -98,9 +98,7 @@ def _lstm_gates(z: Array, c: Array) -> LSTMState:
     return LSTMState(jax.nn.sigmoid(o) * jnp.tanh(c), c)
 
 
-def lstm_cell(
-    params: LSTMLayer, state: LSTMState, x: Float[Array, " f"]
-) -> tuple[LSTMState, Float[Array, " h"]]:
+def lstm_cell(params: LSTMLayer, state: LSTMState, x: Float[Array, " f"]) -> tuple[LSTMState, Float[Array, " h"]]:
     """One unbatched LSTM step (``jax.vmap`` over a batch, `lstm_layer` scans over time).
 
     ``i, f, g, o = split(W_ih x_t + b_ih + W_hh h_{t-1} + b_hh)``,
@@ -162,6 +160,7 @@ def _recurrence_scan(w_hh: Array, zx: Array, h0: Array, c0: Array, unroll: int |
     w_hh_t = w_hh.T
 
     if not (tangent_terms and _kd_in_place()):
+
         def step(carry, z):
             h_prev, c_prev = carry
             a, (i, f, g, o), c, tc = _cell(z + h_prev @ w_hh_t, c_prev, s, off)
@@ -252,7 +251,10 @@ def _recurrence_in_jvp(unroll, primals, tangents):
 
 
 def lstm_layer(
-    params: LSTMLayer, xs: Float[Array, "t f"], state: LSTMState | None = None, unroll: int | bool = 1,
+    params: LSTMLayer,
+    xs: Float[Array, "t f"],
+    state: LSTMState | None = None,
+    unroll: int | bool = 1,
     extra: Float[Array, " e"] | None = None,
 ) -> tuple[Float[Array, "t h"], LSTMState]:
     """Runs `lstm_cell` over a sequence by ``jax.lax.scan``, the input projection hoisted.
@@ -323,7 +325,7 @@ def wavefront_inputs(
             u = layer.w_ih
         else:
             blocks[l - 1] = layer.w_ih[:, :h].reshape(4, h, h)
-            u = jnp.zeros((4 * h, k), xs.dtype).at[:, xs.shape[1]:].set(layer.w_ih[:, h:])
+            u = jnp.zeros((4 * h, k), xs.dtype).at[:, xs.shape[1] :].set(layer.w_ih[:, h:])
             # tanh(z / 2) is exactly -1 there: i = 0 exactly, so (h, c) stay exactly 0 and so do their tangents.
             closed = jnp.asarray(jnp.finfo(b.dtype).min / 4, b.dtype)
             b = jnp.where((step < l) & is_input_gate, closed, b)
@@ -347,7 +349,9 @@ def wavefront_system(
 
 
 def wavefront_lstm(
-    params: tuple[LSTMLayer, ...], xs: Float[Array, "t f"], extra: Float[Array, " e"] | None = None,
+    params: tuple[LSTMLayer, ...],
+    xs: Float[Array, "t f"],
+    extra: Float[Array, " e"] | None = None,
     unroll: int | bool = 1,
 ) -> Float[Array, "l t h"]:
     """A stacked LSTM as one LSTM recurrence of width ``L H`` over ``T + L - 1`` steps (wavefront).
@@ -391,7 +395,10 @@ def wavefront_lstm(
 
 
 def stacked_lstm(
-    params: tuple[LSTMLayer, ...], xs: Float[Array, "t f"], unroll: int | bool = 1, schedule: str = "layers",
+    params: tuple[LSTMLayer, ...],
+    xs: Float[Array, "t f"],
+    unroll: int | bool = 1,
+    schedule: str = "layers",
     extra: Float[Array, " e"] | None = None,
 ) -> Float[Array, "t h"]:
     """A stacked LSTM (``torch.nn.LSTM(F, H, num_layers)``) over one unbatched sequence.
@@ -431,9 +438,7 @@ class LSTMRegressor(NamedTuple):
 
 def lstm_regressor_spec(num_features: int, hidden_size: int, num_layers: int, num_outputs: int) -> LSTMRegressor:
     """Spec of an `LSTMRegressor` (PyTorch initialisation for the LSTM and the head)."""
-    return LSTMRegressor(
-        stacked_lstm_spec(num_features, hidden_size, num_layers), dense_spec(hidden_size, num_outputs)
-    )
+    return LSTMRegressor(stacked_lstm_spec(num_features, hidden_size, num_layers), dense_spec(hidden_size, num_outputs))
 
 
 def lstm_regressor(

@@ -14,9 +14,11 @@ JOINTS = ("metacarpal", "proximal", "intermediate", "distal", "tip")
 
 #: The 78 hand-position channels (5 fingers x 5 joints x xyz + palm centre xyz), in the order of
 #: ``jaxglove.data.protocols.sgpn.TARGETS``.
-SGPN_TARGETS: tuple[str, ...] = tuple(
-    f"{f}_{j}_{a}" for f in FINGERS for j in JOINTS for a in "xyz"
-) + ("palm_x", "palm_y", "palm_z")
+SGPN_TARGETS: tuple[str, ...] = tuple(f"{f}_{j}_{a}" for f in FINGERS for j in JOINTS for a in "xyz") + (
+    "palm_x",
+    "palm_y",
+    "palm_z",
+)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import importlib
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 from jaxglove.config import ConfigError, from_dict, to_dict
 from jaxglove.errors import JaxgloveError

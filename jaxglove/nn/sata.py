@@ -84,7 +84,10 @@ class SATAParams(NamedTuple):
 
 
 def stiffness_aware_lstm(
-    layers: tuple[LSTMLayer, ...], xs: Float[Array, "t f"], s_hat: Float[Array, " 1"], unroll: int | bool = 1,
+    layers: tuple[LSTMLayer, ...],
+    xs: Float[Array, "t f"],
+    s_hat: Float[Array, " 1"],
+    unroll: int | bool = 1,
     schedule: str = "layers",
 ) -> Float[Array, "t h1"]:
     """The SATA force LSTM: ``s_hat`` appended to the input of every layer and to the top output.
@@ -166,8 +169,15 @@ def sata_lstm(
 def build_sata_lstm(cfg: SATAConfig) -> Model:
     """Builds the ``sata_lstm`` `Model`."""
     check_positive(
-        cfg, "num_features", "window", "hidden_size", "num_layers", "stiffness_hidden_size",
-        "stiffness_num_layers", "query_size", "unroll",
+        cfg,
+        "num_features",
+        "window",
+        "hidden_size",
+        "num_layers",
+        "stiffness_hidden_size",
+        "stiffness_num_layers",
+        "query_size",
+        "unroll",
     )
     check_choice(cfg, "schedule", SCHEDULES)
 
@@ -250,8 +260,14 @@ def lstm_stiffness(
 def build_lstm_stiffness(cfg: LSTMStiffnessConfig) -> Model:
     """Builds the ``lstm_stiffness`` `Model`."""
     check_positive(
-        cfg, "num_features", "window", "hidden_size", "num_layers", "stiffness_hidden_size",
-        "stiffness_num_layers", "unroll",
+        cfg,
+        "num_features",
+        "window",
+        "hidden_size",
+        "num_layers",
+        "stiffness_hidden_size",
+        "stiffness_num_layers",
+        "unroll",
     )
     check_choice(cfg, "schedule", SCHEDULES)
 

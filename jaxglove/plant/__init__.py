@@ -3,17 +3,24 @@
 Thin re-export list; implementation in the submodules.
 """
 
-from jaxglove.plant import drives, objects, sensors, tsm  # noqa: F401
-from jaxglove.plant import pneumatic  # noqa: F401  (SGPN pneumatic glove)
-from jaxglove.plant.glove import GloveModel  # noqa: F401
-from jaxglove.plant.glove import GloveParams  # noqa: F401
-from jaxglove.plant.glove import GloveState  # noqa: F401
-from jaxglove.plant.glove import PARAMS  # noqa: F401
-from jaxglove.plant.glove import SENSOR_CHANNELS  # noqa: F401
-from jaxglove.plant.glove import VARIANTS  # noqa: F401
-from jaxglove.plant.glove import default_params  # noqa: F401
-from jaxglove.plant.glove import init_state  # noqa: F401
-from jaxglove.plant.glove import make_model  # noqa: F401
-from jaxglove.plant.glove import rollout  # noqa: F401
-from jaxglove.plant.glove import sample_step  # noqa: F401
-from jaxglove.plant.glove import simulate  # noqa: F401
+from jaxglove.plant import (  # noqa: F401
+    drives,
+    objects,
+    pneumatic,  # noqa: F401  (SGPN pneumatic glove)
+    sensors,
+    tsm,
+)
+from jaxglove.plant.glove import (
+    PARAMS,  # noqa: F401
+    SENSOR_CHANNELS,  # noqa: F401
+    VARIANTS,  # noqa: F401
+    GloveModel,  # noqa: F401
+    GloveParams,  # noqa: F401
+    GloveState,  # noqa: F401
+    default_params,  # noqa: F401
+    init_state,  # noqa: F401
+    make_model,  # noqa: F401
+    rollout,  # noqa: F401
+    sample_step,  # noqa: F401
+    simulate,  # noqa: F401
+)

@@ -11,10 +11,10 @@ import sys
 
 _buf = io.StringIO()
 with contextlib.redirect_stdout(_buf):
-  from mujoco import mjx  # noqa: E402  pylint: disable=g-import-not-at-top
+    from mujoco import mjx  # noqa: E402  pylint: disable=g-import-not-at-top
 
 for _line in _buf.getvalue().splitlines():
-  if not _line.startswith(("Failed to import warp", "Failed to import mujoco_warp")):
-    print(_line, file=sys.stdout)
+    if not _line.startswith(("Failed to import warp", "Failed to import mujoco_warp")):
+        print(_line, file=sys.stdout)
 
 __all__ = ["mjx"]

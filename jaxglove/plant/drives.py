@@ -42,7 +42,7 @@ def dc_motor_step(
     position_gain: jax.Array,
     velocity_gain: jax.Array,
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
-  r"""One semi-implicit Euler step of a current-limited, position-controlled geared DC motor.
+    r"""One semi-implicit Euler step of a current-limited, position-controlled geared DC motor.
 
   In wire coordinates x = r phi_out (m):
 
@@ -76,14 +76,14 @@ def dc_motor_step(
   References:
     Standard DC-motor model (e.g. Spong, Hutchinson, Vidyasagar, "Robot Modeling and Control", ch. 6).
   """
-  i_cmd = position_gain * (target - position) - velocity_gain * velocity
-  current = current_limit * jnp.tanh(i_cmd / current_limit)
-  force_per_amp = torque_constant * gear_ratio * gear_efficiency / spool_radius
-  mass = rotor_inertia * gear_ratio**2 / spool_radius**2
-  accel = (force_per_amp * current - load_tension - viscous * velocity) / mass
-  velocity = velocity + dt * accel
-  position = position + dt * velocity
-  return position, velocity, current
+    i_cmd = position_gain * (target - position) - velocity_gain * velocity
+    current = current_limit * jnp.tanh(i_cmd / current_limit)
+    force_per_amp = torque_constant * gear_ratio * gear_efficiency / spool_radius
+    mass = rotor_inertia * gear_ratio**2 / spool_radius**2
+    accel = (force_per_amp * current - load_tension - viscous * velocity) / mass
+    velocity = velocity + dt * accel
+    position = position + dt * velocity
+    return position, velocity, current
 
 
 def linear_actuator_step(
@@ -96,42 +96,42 @@ def linear_actuator_step(
     force_limit: jax.Array,
     servo_gain: jax.Array,
 ) -> tuple[jax.Array, jax.Array]:
-  r"""One step of a position-servoed, non-backdrivable linear actuator.
+    r"""One step of a position-servoed, non-backdrivable linear actuator.
 
-  .. math::
-     v^* = v_{max} \tanh\!\big(K (x_{ref} - x) / v_{max}\big), \qquad
-     v = v^* \,\Big[1 - \tfrac{1 + \tanh(v^*/\epsilon)}{2}\,
-          \sigma\!\big((T_p - F_{max}) / (0.05 F_{max})\big)\Big]
+    .. math::
+       v^* = v_{max} \tanh\!\big(K (x_{ref} - x) / v_{max}\big), \qquad
+       v = v^* \,\Big[1 - \tfrac{1 + \tanh(v^*/\epsilon)}{2}\,
+            \sigma\!\big((T_p - F_{max}) / (0.05 F_{max})\big)\Big]
 
-  The servo moves toward the target with a proportional band K (1/s) and speed limit v_max; while
-  pulling in (v* > 0) the speed falls to zero as the wire tension approaches the stall force F_max
-  (the lead screw holds; it is not back-driven).
+    The servo moves toward the target with a proportional band K (1/s) and speed limit v_max; while
+    pulling in (v* > 0) the speed falls to zero as the wire tension approaches the stall force F_max
+    (the lead screw holds; it is not back-driven).
 
-  Args:
-    position: x (m), any shape.
-    target: x_ref (m).
-    load_tension: T_p (N).
-    dt: Step (s).
-    max_speed: v_max (m/s).
-    force_limit: F_max (N).
-    servo_gain: K (1/s).
+    Args:
+      position: x (m), any shape.
+      target: x_ref (m).
+      load_tension: T_p (N).
+      dt: Step (s).
+      max_speed: v_max (m/s).
+      force_limit: F_max (N).
+      servo_gain: K (1/s).
 
-  Returns:
-    ``(position, velocity)`` (m, m/s).
-  """
-  v_cmd = max_speed * jnp.tanh(servo_gain * (target - position) / max_speed)
-  pulling = 0.5 * (1.0 + jnp.tanh(v_cmd / 1e-4))
-  stall = jax.nn.sigmoid((load_tension - force_limit) / (0.05 * force_limit))
-  velocity = v_cmd * (1.0 - pulling * stall)
-  return position + dt * velocity, velocity
+    Returns:
+      ``(position, velocity)`` (m, m/s).
+    """
+    v_cmd = max_speed * jnp.tanh(servo_gain * (target - position) / max_speed)
+    pulling = 0.5 * (1.0 + jnp.tanh(v_cmd / 1e-4))
+    stall = jax.nn.sigmoid((load_tension - force_limit) / (0.05 * force_limit))
+    velocity = v_cmd * (1.0 - pulling * stall)
+    return position + dt * velocity, velocity
 
 
 def _smooth_ramp(t: jax.Array, t0: float, duration: float) -> jax.Array:
-  """0 before t0, 1 after t0 + duration, a raised-cosine in between (a step if duration <= 0)."""
-  if duration <= 0:
-    return jnp.where(t >= t0, 1.0, 0.0)
-  u = jnp.clip((t - t0) / duration, 0.0, 1.0)
-  return 0.5 - 0.5 * jnp.cos(jnp.pi * u)
+    """0 before t0, 1 after t0 + duration, a raised-cosine in between (a step if duration <= 0)."""
+    if duration <= 0:
+        return jnp.where(t >= t0, 1.0, 0.0)
+    u = jnp.clip((t - t0) / duration, 0.0, 1.0)
+    return 0.5 - 0.5 * jnp.cos(jnp.pi * u)
 
 
 def sata_grasp_command(
@@ -145,32 +145,32 @@ def sata_grasp_command(
     release_s: float = 1.5,
     rest_s: float = 0.5,
 ) -> jax.Array:
-  """Drive position targets of one NAME-TAG grasp-and-release trial.
+    """Drive position targets of one NAME-TAG grasp-and-release trial.
 
-  The flexion motor pulls ``pull`` metres of flexion wire (SATA: about 9.4 cm on the 1 cm spool,
-  about three turns) along a raised-cosine profile of ``grasp_s`` seconds while the extension motor
-  releases ``ext_release`` metres of extension wire; after ``hold_s`` both return to their initial
-  positions over ``release_s``. On stiff objects the current limit stops the flexion motor short of
-  the target. Timing: SATA samples at 100 Hz; a trial lasts a few seconds (defaults: 5.2 s).
+    The flexion motor pulls ``pull`` metres of flexion wire (SATA: about 9.4 cm on the 1 cm spool,
+    about three turns) along a raised-cosine profile of ``grasp_s`` seconds while the extension motor
+    releases ``ext_release`` metres of extension wire; after ``hold_s`` both return to their initial
+    positions over ``release_s``. On stiff objects the current limit stops the flexion motor short of
+    the target. Timing: SATA samples at 100 Hz; a trial lasts a few seconds (defaults: 5.2 s).
 
-  Args:
-    rate_hz: Sample rate (Hz), static.
-    pull: Flexion wire travel (m); may be traced.
-    ext_release: Extension wire released (m); may be traced.
-    start_s, grasp_s, hold_s, release_s, rest_s: Phase durations (s), static.
+    Args:
+      rate_hz: Sample rate (Hz), static.
+      pull: Flexion wire travel (m); may be traced.
+      ext_release: Extension wire released (m); may be traced.
+      start_s, grasp_s, hold_s, release_s, rest_s: Phase durations (s), static.
 
-  Returns:
-    ``[S, 2]`` targets (flexion, extension) in m of wire, S = round(total duration * rate_hz).
-  """
-  total = start_s + grasp_s + hold_s + release_s + rest_s
-  n = int(round(total * rate_hz))
-  if n < 2:
-    raise JaxgloveError(f"sata_grasp_command: {total} s at {rate_hz} Hz gives fewer than 2 samples")
-  t = jnp.arange(n) / rate_hz
-  up = _smooth_ramp(t, start_s, grasp_s)
-  down = _smooth_ramp(t, start_s + grasp_s + hold_s, release_s)
-  profile = up - down
-  return jnp.stack([pull * profile, -ext_release * profile], axis=-1)
+    Returns:
+      ``[S, 2]`` targets (flexion, extension) in m of wire, S = round(total duration * rate_hz).
+    """
+    total = start_s + grasp_s + hold_s + release_s + rest_s
+    n = int(round(total * rate_hz))
+    if n < 2:
+        raise JaxgloveError(f"sata_grasp_command: {total} s at {rate_hz} Hz gives fewer than 2 samples")
+    t = jnp.arange(n) / rate_hz
+    up = _smooth_ramp(t, start_s, grasp_s)
+    down = _smooth_ramp(t, start_s + grasp_s + hold_s, release_s)
+    profile = up - down
+    return jnp.stack([pull * profile, -ext_release * profile], axis=-1)
 
 
 def bt_grasp_command(
@@ -184,27 +184,27 @@ def bt_grasp_command(
     release_s: float = 1.5,
     rest_s: float = 0.3,
 ) -> jax.Array:
-  """Actuator position targets of one Exo-Glove Poly II grasp-and-release trial.
+    """Actuator position targets of one Exo-Glove Poly II grasp-and-release trial.
 
-  The flexion actuator is commanded to the (per-trial random) ``end_point``, reached along a
-  raised-cosine profile of ``grasp_s`` (BT: 2-3 s depending on the distance), while the extension
-  actuator pushes out ``ext_ratio * end_point`` of extension wire; both then return to the fully
-  extended end-points (0) over ``release_s`` (BT: 1.5 s). BT samples at 80 Hz. Uniform random
-  end-points of about 30-60 mm give peak dynamometer forces of about 5-16 N with the default plant.
+    The flexion actuator is commanded to the (per-trial random) ``end_point``, reached along a
+    raised-cosine profile of ``grasp_s`` (BT: 2-3 s depending on the distance), while the extension
+    actuator pushes out ``ext_ratio * end_point`` of extension wire; both then return to the fully
+    extended end-points (0) over ``release_s`` (BT: 1.5 s). BT samples at 80 Hz. Uniform random
+    end-points of about 30-60 mm give peak dynamometer forces of about 5-16 N with the default plant.
 
-  Args:
-    rate_hz: Sample rate (Hz), static.
-    end_point: Flexion end-point (m of wire); may be traced (vmap over trials).
-    ext_ratio: Extension wire pushed out per metre of flexion wire (dimensionless).
-    start_s, grasp_s, hold_s, release_s, rest_s: Phase durations (s), static.
+    Args:
+      rate_hz: Sample rate (Hz), static.
+      end_point: Flexion end-point (m of wire); may be traced (vmap over trials).
+      ext_ratio: Extension wire pushed out per metre of flexion wire (dimensionless).
+      start_s, grasp_s, hold_s, release_s, rest_s: Phase durations (s), static.
 
-  Returns:
-    ``[S, 2]`` targets (flexion, extension) in m of wire.
-  """
-  total = start_s + grasp_s + hold_s + release_s + rest_s
-  n = int(round(total * rate_hz))
-  if n < 2:
-    raise JaxgloveError(f"bt_grasp_command: {total} s at {rate_hz} Hz gives fewer than 2 samples")
-  t = jnp.arange(n) / rate_hz
-  profile = _smooth_ramp(t, start_s, grasp_s) - _smooth_ramp(t, start_s + grasp_s + hold_s, release_s)
-  return jnp.stack([end_point * profile, -ext_ratio * end_point * profile], axis=-1)
+    Returns:
+      ``[S, 2]`` targets (flexion, extension) in m of wire.
+    """
+    total = start_s + grasp_s + hold_s + release_s + rest_s
+    n = int(round(total * rate_hz))
+    if n < 2:
+        raise JaxgloveError(f"bt_grasp_command: {total} s at {rate_hz} Hz gives fewer than 2 samples")
+    t = jnp.arange(n) / rate_hz
+    profile = _smooth_ramp(t, start_s, grasp_s) - _smooth_ramp(t, start_s + grasp_s + hold_s, release_s)
+    return jnp.stack([end_point * profile, -ext_ratio * end_point * profile], axis=-1)

@@ -30,11 +30,15 @@ SILICONE_DAMPING = 5.0
 
 #: SATA Table I and the daily objects of SATA Sec. IV.E: name -> (stiffness N/m, damping N s/m).
 SATA_OBJECTS = {
-    "O1": (567.0, SILICONE_DAMPING), "O2": (683.0, SILICONE_DAMPING),
-    "O3": (950.0, SILICONE_DAMPING), "O4": (1433.0, SILICONE_DAMPING),
-    "O5": (1733.0, SILICONE_DAMPING), "O6": (1967.0, SILICONE_DAMPING),
+    "O1": (567.0, SILICONE_DAMPING),
+    "O2": (683.0, SILICONE_DAMPING),
+    "O3": (950.0, SILICONE_DAMPING),
+    "O4": (1433.0, SILICONE_DAMPING),
+    "O5": (1733.0, SILICONE_DAMPING),
+    "O6": (1967.0, SILICONE_DAMPING),
     "O7": (RIGID_STIFFNESS, RIGID_DAMPING),
-    "letter_cup": (1215.0, SILICONE_DAMPING), "tennis_ball": (4130.0, SILICONE_DAMPING),
+    "letter_cup": (1215.0, SILICONE_DAMPING),
+    "tennis_ball": (4130.0, SILICONE_DAMPING),
 }
 #: BT dynamometer spans between thumb and index finger (m), objects 1-5 (its stiffness is the
 #: ``bt`` default ``object_stiffness``, 15 kN/m: load cell, 3D-printed saddles and acrylic spacers).
@@ -49,88 +53,86 @@ def kelvin_voigt_force(
     *,
     smoothing: float = 5e-6,
 ) -> jax.Array:
-  r"""Normal contact force of a Kelvin-Voigt (spring-dashpot in parallel) object.
+    r"""Normal contact force of a Kelvin-Voigt (spring-dashpot in parallel) object.
 
-  .. math:: F = \max\big(k\,\delta_+ + c\,\dot\delta\,\sigma(\delta / w),\; 0\big)
+    .. math:: F = \max\big(k\,\delta_+ + c\,\dot\delta\,\sigma(\delta / w),\; 0\big)
 
-  with ``delta_+`` a softplus of the penetration (width w), ``sigma`` a logistic contact gate, and a
-  smooth max so that the dashpot never pulls the finger (no adhesion on release). Deep in contact
-  this is exactly ``F = k delta + c delta_dot``.
+    with ``delta_+`` a softplus of the penetration (width w), ``sigma`` a logistic contact gate, and a
+    smooth max so that the dashpot never pulls the finger (no adhesion on release). Deep in contact
+    this is exactly ``F = k delta + c delta_dot``.
 
-  Args:
-    penetration: delta (m), positive in contact, any shape.
-    penetration_rate: d delta / dt (m/s), broadcastable.
-    stiffness: k (N/m), broadcastable.
-    damping: c (N s/m), broadcastable.
-    smoothing: w (m), static.
+    Args:
+      penetration: delta (m), positive in contact, any shape.
+      penetration_rate: d delta / dt (m/s), broadcastable.
+      stiffness: k (N/m), broadcastable.
+      damping: c (N s/m), broadcastable.
+      smoothing: w (m), static.
 
-  Returns:
-    Force (N, >= 0), broadcast shape.
+    Returns:
+      Force (N, >= 0), broadcast shape.
 
-  References:
-    Hunt & Crossley, "Coefficient of restitution interpreted as damping in vibroimpact", J. Appl.
-    Mech. 1975 (linear Kelvin-Voigt contact as its special case); SATA paper (Table I stiffness).
-  """
-  gate = jax.nn.sigmoid(penetration / smoothing)
-  delta_pos = smoothing * jax.nn.softplus(penetration / smoothing)
-  raw = stiffness * delta_pos + damping * penetration_rate * gate
-  # smooth max(raw, 0) with a 1 mN width
-  return 1e-3 * jax.nn.softplus(raw / 1e-3)
+    References:
+      Hunt & Crossley, "Coefficient of restitution interpreted as damping in vibroimpact", J. Appl.
+      Mech. 1975 (linear Kelvin-Voigt contact as its special case); SATA paper (Table I stiffness).
+    """
+    gate = jax.nn.sigmoid(penetration / smoothing)
+    delta_pos = smoothing * jax.nn.softplus(penetration / smoothing)
+    raw = stiffness * delta_pos + damping * penetration_rate * gate
+    # smooth max(raw, 0) with a 1 mN width
+    return 1e-3 * jax.nn.softplus(raw / 1e-3)
 
 
 def pinch_penetration(point: jax.Array, origin: jax.Array, axis: jax.Array, span: jax.Array) -> jax.Array:
-  r"""Penetration of a fingertip into an object held against the thumb support.
+    r"""Penetration of a fingertip into an object held against the thumb support.
 
-  .. math:: \delta = s - \hat u \cdot (p - p_{thumb})
+    .. math:: \delta = s - \hat u \cdot (p - p_{thumb})
 
-  The object fills the space between the thumb support and its far surface at distance ``s`` (the
-  span: the cylinder's diameter, or the dynamometer's size) along the pinch axis ``u``; its surface
-  at the fingertip is modelled by the tangent plane, so the contact normal is ``u``.
+    The object fills the space between the thumb support and its far surface at distance ``s`` (the
+    span: the cylinder's diameter, or the dynamometer's size) along the pinch axis ``u``; its surface
+    at the fingertip is modelled by the tangent plane, so the contact normal is ``u``.
 
-  Args:
-    point: Fingertip pad position [..., 3] (m).
-    origin: Thumb support contact point [3] (m).
-    axis: Unit pinch axis u [3], from the thumb toward the fingertips.
-    span: s (m), broadcastable to point[..., 0].
+    Args:
+      point: Fingertip pad position [..., 3] (m).
+      origin: Thumb support contact point [3] (m).
+      axis: Unit pinch axis u [3], from the thumb toward the fingertips.
+      span: s (m), broadcastable to point[..., 0].
 
-  Returns:
-    delta [...] (m), positive in contact; the force on the finger acts along +u.
-  """
-  return span - jnp.sum((point - origin) * axis, axis=-1)
+    Returns:
+      delta [...] (m), positive in contact; the force on the finger acts along +u.
+    """
+    return span - jnp.sum((point - origin) * axis, axis=-1)
 
 
-def creep(
-    force: jax.Array, stiffness: jax.Array, damping: jax.Array, dt: float, num_steps: int
-) -> jax.Array:
-  r"""Deformation of a massless Kelvin-Voigt object under a constant load (creep test).
+def creep(force: jax.Array, stiffness: jax.Array, damping: jax.Array, dt: float, num_steps: int) -> jax.Array:
+    r"""Deformation of a massless Kelvin-Voigt object under a constant load (creep test).
 
-  Integrates the force balance ``kelvin_voigt_force(delta, delta_dot, k, c) = F`` by backward Euler,
-  solving each step with Newton iterations on :func:`kelvin_voigt_force` itself. The exact solution
-  from rest is
+    Integrates the force balance ``kelvin_voigt_force(delta, delta_dot, k, c) = F`` by backward Euler,
+    solving each step with Newton iterations on :func:`kelvin_voigt_force` itself. The exact solution
+    from rest is
 
-  .. math:: \delta(t) = \frac{F}{k}\left(1 - e^{-k t / c}\right).
+    .. math:: \delta(t) = \frac{F}{k}\left(1 - e^{-k t / c}\right).
 
-  Args:
-    force: Constant load F (N), scalar.
-    stiffness: k (N/m), scalar.
-    damping: c (N s/m), scalar.
-    dt: Time step (s), static.
-    num_steps: Number of steps, static.
+    Args:
+      force: Constant load F (N), scalar.
+      stiffness: k (N/m), scalar.
+      damping: c (N s/m), scalar.
+      dt: Time step (s), static.
+      num_steps: Number of steps, static.
 
-  Returns:
-    delta at t = dt, 2 dt, ..., num_steps dt, shape [num_steps] (m).
-  """
+    Returns:
+      delta at t = dt, 2 dt, ..., num_steps dt, shape [num_steps] (m).
+    """
 
-  def residual(x, x_prev):
-    return kelvin_voigt_force(x, (x - x_prev) / dt, stiffness, damping) - force
+    def residual(x, x_prev):
+        return kelvin_voigt_force(x, (x - x_prev) / dt, stiffness, damping) - force
 
-  def step(x_prev, _):
-    x = x_prev
-    for _ in range(4):  # static unrolled Newton iterations
-      r, dr = jax.jvp(lambda y: residual(y, x_prev), (x,), (jnp.ones_like(x),))
-      x = x - r / dr
-    return x, x
+    def step(x_prev, _):
+        x = x_prev
+        for _ in range(4):  # static unrolled Newton iterations
+            r, dr = jax.jvp(lambda y: residual(y, x_prev), (x,), (jnp.ones_like(x),))
+            x = x - r / dr
+        return x, x
 
-  x0 = jnp.zeros_like(jnp.asarray(force, jnp.float32))
-  _, xs = jax.lax.scan(step, x0, None, length=num_steps)
-  return xs
+    x0 = jnp.zeros_like(jnp.asarray(force, jnp.float32))
+    _, xs = jax.lax.scan(step, x0, None, length=num_steps)
+    return xs

@@ -57,8 +57,9 @@ import contextlib
 import dataclasses
 import functools
 import io
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Mapping, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp

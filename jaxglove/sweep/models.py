@@ -33,8 +33,9 @@ import functools
 import json
 import math
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, NamedTuple, Sequence
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -96,8 +97,9 @@ def member_epoch_fn(model, batch_size: int, window: int, noise: bool) -> Callabl
 
     def epoch(params, opt_state, h, norm, epoch_index, x, y, ends):
         tx = optimizer(h.learning_rate, h.weight_decay)
-        return body(params, opt_state, epoch_key(h.seed, epoch_index), x, y, ends, tx, h.loss_weights,
-                    h.noise_std, norm)
+        return body(
+            params, opt_state, epoch_key(h.seed, epoch_index), x, y, ends, tx, h.loss_weights, h.noise_std, norm
+        )
 
     return epoch
 
@@ -129,8 +131,9 @@ class SweepFns(NamedTuple):
 
 
 @functools.lru_cache(maxsize=32)
-def sweep_fns(model_name: str, model_config: Any, batch_size: int, window: int, noise: bool,
-              width: int | None = None) -> SweepFns:
+def sweep_fns(
+    model_name: str, model_config: Any, batch_size: int, window: int, noise: bool, width: int | None = None
+) -> SweepFns:
     """Builds (and caches) the vmapped, jitted functions of a group.
 
     Args:
@@ -172,12 +175,15 @@ def sweep_fns(model_name: str, model_config: Any, batch_size: int, window: int, 
                 else:
                     outs.append(many(*args[:4], epoch_index, x, y, args[4]))
             return jax.tree.map(lambda *a: jnp.concatenate(a, axis=0), *outs)
+
     val = jax.vmap(member_val_fn(model, window), in_axes=(0, 0, 0, None, None, 0, 0))
 
     def select(mask, new, old):
         return jax.tree.map(lambda a, b: jnp.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), new, old)
 
-    return SweepFns(jax.jit(jax.vmap(init_one)), jax.jit(epoch, donate_argnums=(0, 1)), jax.jit(val), jax.jit(select), width)
+    return SweepFns(
+        jax.jit(jax.vmap(init_one)), jax.jit(epoch, donate_argnums=(0, 1)), jax.jit(val), jax.jit(select), width
+    )
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -204,8 +210,19 @@ class Member:
 
     def group_key(self) -> str:
         c = self.cfg
-        return json.dumps([c.model, c.batch_size, c.epochs, c.eval_batch_size, list(self.input_names),
-                           len(self.train_ends), len(self.val_ends), bool(self.net.trainable)], sort_keys=True)
+        return json.dumps(
+            [
+                c.model,
+                c.batch_size,
+                c.epochs,
+                c.eval_batch_size,
+                list(self.input_names),
+                len(self.train_ends),
+                len(self.val_ends),
+                bool(self.net.trainable),
+            ],
+            sort_keys=True,
+        )
 
 
 def prepare_member(index: int, overrides: dict, cfg: TrainConfig, dataset: Dataset) -> Member:
@@ -215,8 +232,21 @@ def prepare_member(index: int, overrides: dict, cfg: TrainConfig, dataset: Datas
       JaxgloveError: as `train` (protocol mismatch, missing channels, no training windows).
     """
     p = prepare(cfg, dataset, label=f"member {index}")
-    return Member(index, overrides, p.cfg, p.net, p.window, p.input_names, p.weights, p.normalizer, p.train_ids,
-                  p.val_ids, p.train_ends, p.val_ends, p.val_weights)
+    return Member(
+        index,
+        overrides,
+        p.cfg,
+        p.net,
+        p.window,
+        p.input_names,
+        p.weights,
+        p.normalizer,
+        p.train_ids,
+        p.val_ids,
+        p.train_ends,
+        p.val_ends,
+        p.val_weights,
+    )
 
 
 def member_configs(spec, overrides: Sequence[str] = ()) -> list[tuple[dict, TrainConfig]]:
@@ -269,8 +299,14 @@ def default_width(mesh=None) -> int | None:
 CPU_WIDTH = 1
 
 
-def train_group(members: Sequence[Member], dataset: Dataset, mesh=None, progress_fn: ProgressFn | None = None,
-                timings: dict | None = None, width: int | None | str = None) -> list[MemberResult]:
+def train_group(
+    members: Sequence[Member],
+    dataset: Dataset,
+    mesh=None,
+    progress_fn: ProgressFn | None = None,
+    timings: dict | None = None,
+    width: int | None | str = None,
+) -> list[MemberResult]:
     """Trains the members of one group in one compiled program (vmapped, sharded over ``mesh``).
 
     Args:
@@ -305,8 +341,12 @@ def train_group(members: Sequence[Member], dataset: Dataset, mesh=None, progress
         noise_std=_stack([m.cfg.noise_std for m in mem], np.float32),
         loss_weights=_stack([m.weights for m in mem], np.float32),
     )
-    norm = Norm(*(_stack([np.asarray(getattr(m.normalizer, k)) for m in mem], np.float32)
-                  for k in ("x_mean", "x_std", "y_mean", "y_std")))
+    norm = Norm(
+        *(
+            _stack([np.asarray(getattr(m.normalizer, k)) for m in mem], np.float32)
+            for k in ("x_mean", "x_std", "y_mean", "y_std")
+        )
+    )
     ends = _stack([m.train_ends for m in mem], np.int32)
     vb, vm = zip(*(pad_batches(m.val_ends, cfg0.eval_batch_size) for m in mem))
     vb, vm = _stack(vb, np.int32), _stack(vm, np.float32)
@@ -341,8 +381,16 @@ def train_group(members: Sequence[Member], dataset: Dataset, mesh=None, progress
             best_epoch = np.where(improved, epoch, best_epoch)
         dt = round(time.perf_counter() - te, 4)
         for i in range(m_pad):
-            history[i].append({"epoch": epoch, "train_loss": float(loss_h[i]), "val_loss": float(val_h[i]),
-                               "best_val_loss": float(best_val[i]), "best_epoch": int(best_epoch[i]), "time_s": dt})
+            history[i].append(
+                {
+                    "epoch": epoch,
+                    "train_loss": float(loss_h[i]),
+                    "val_loss": float(val_h[i]),
+                    "best_val_loss": float(best_val[i]),
+                    "best_epoch": int(best_epoch[i]),
+                    "time_s": dt,
+                }
+            )
         if timings is not None and epoch == 0:
             timings["first_epoch_s"] = time.perf_counter() - t0
         if progress_fn is not None:
@@ -355,9 +403,19 @@ def train_group(members: Sequence[Member], dataset: Dataset, mesh=None, progress
     out = []
     for i, m in enumerate(members):
         b = int(best_epoch[i])
-        out.append(MemberResult(
-            m, _take(p_h, i), _take(o_h, i), _take(bp_h if b >= 0 else p_h, i), _take(bo_h if b >= 0 else o_h, i),
-            b, float(best_val[i]), history[i], None if diverged[i] < 0 else int(diverged[i])))
+        out.append(
+            MemberResult(
+                m,
+                _take(p_h, i),
+                _take(o_h, i),
+                _take(bp_h if b >= 0 else p_h, i),
+                _take(bo_h if b >= 0 else o_h, i),
+                b,
+                float(best_val[i]),
+                history[i],
+                None if diverged[i] < 0 else int(diverged[i]),
+            )
+        )
     return out
 
 
@@ -368,8 +426,9 @@ def fit_member(m: Member, dataset: Dataset, run_dir: Path | None) -> MemberResul
 
     opts = {k: v for k, v in to_dict(m.cfg).items() if k not in ("model", "epochs", "protocol")}
     res = train(dataset, model=m.cfg.model, epochs=m.cfg.epochs, protocol=m.cfg.protocol, run_dir=run_dir, **opts)
-    return MemberResult(m, res.params, None, res.best_params, None, res.best_epoch, float(res.best_val_loss),
-                        res.history, None)
+    return MemberResult(
+        m, res.params, None, res.best_params, None, res.best_epoch, float(res.best_val_loss), res.history, None
+    )
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -382,10 +441,18 @@ def write_member_run(r: MemberResult, dataset: Dataset, run_dir: Path) -> None:
 
     m = r.member
     run = ckpt.RunWriter(
-        run_dir, m.cfg, m.normalizer, input_names=m.input_names, target_names=m.net.targets,
+        run_dir,
+        m.cfg,
+        m.normalizer,
+        input_names=m.input_names,
+        target_names=m.net.targets,
         units={n: dataset.units.get(n, "") for n in (*m.input_names, *m.net.targets)},
-        dataset_info={"protocol": dataset.protocol, "rate_hz": dataset.rate_hz, "train_ids": m.train_ids.tolist(),
-                      "val_ids": m.val_ids.tolist()},
+        dataset_info={
+            "protocol": dataset.protocol,
+            "rate_hz": dataset.rate_hz,
+            "train_ids": m.train_ids.tolist(),
+            "val_ids": m.val_ids.tolist(),
+        },
     )
     try:
         last = len(r.history) - 1 if r.diverged_epoch is None else r.diverged_epoch - 1
@@ -475,11 +542,20 @@ def run_sweep(
     group_info = []
     try:
         for gi, g in enumerate(groups.values()):
-            info = {"index": gi, "members": [m.index for m in g], "model": g[0].cfg.model_name,
-                    "static": {"model": g[0].cfg.model, "batch_size": g[0].cfg.batch_size, "epochs": g[0].cfg.epochs,
-                               "train_windows": len(g[0].train_ends), "val_windows": len(g[0].val_ends)},
-                    "devices": 1 if mesh is None else int(mesh.devices.size),
-                    "vmap_width": spec.vmap_width if spec.vmap_width is not None else default_width(mesh)}
+            info = {
+                "index": gi,
+                "members": [m.index for m in g],
+                "model": g[0].cfg.model_name,
+                "static": {
+                    "model": g[0].cfg.model,
+                    "batch_size": g[0].cfg.batch_size,
+                    "epochs": g[0].cfg.epochs,
+                    "train_windows": len(g[0].train_ends),
+                    "val_windows": len(g[0].val_ends),
+                },
+                "devices": 1 if mesh is None else int(mesh.devices.size),
+                "vmap_width": spec.vmap_width if spec.vmap_width is not None else default_width(mesh),
+            }
             if bar is not None:
                 bar.set_description(f"sweep group {gi + 1}/{len(groups)} ({len(g)} x {g[0].cfg.model_name})")
             if g[0].net.trainable:
@@ -525,17 +601,21 @@ def run_sweep(
         except JaxgloveError as err:
             metrics = {"rmse": None, "mae": None, "mape": None, "error": str(err)}
         last = r.history[-1] if r.history else {}
-        rows.append({
-            "index": i,
-            "group": next(gi for gi, g in enumerate(group_info) if i in g["members"]),
-            "overrides": m.overrides,
-            "config": m.cfg.to_dict(),
-            "metrics": metrics,
-            "best_epoch": r.best_epoch,
-            "best_val_loss": r.best_val_loss if math.isfinite(r.best_val_loss) else None,
-            "final_train_loss": last.get("train_loss") if last and math.isfinite(last.get("train_loss", math.nan)) else None,
-            "diverged_epoch": r.diverged_epoch,
-        })
+        rows.append(
+            {
+                "index": i,
+                "group": next(gi for gi, g in enumerate(group_info) if i in g["members"]),
+                "overrides": m.overrides,
+                "config": m.cfg.to_dict(),
+                "metrics": metrics,
+                "best_epoch": r.best_epoch,
+                "best_val_loss": r.best_val_loss if math.isfinite(r.best_val_loss) else None,
+                "final_train_loss": last.get("train_loss")
+                if last and math.isfinite(last.get("train_loss", math.nan))
+                else None,
+                "diverged_epoch": r.diverged_epoch,
+            }
+        )
     res = {
         "format": "jaxglove-sweep",
         "kind": "train",

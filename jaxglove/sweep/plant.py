@@ -26,8 +26,9 @@ import functools
 import itertools
 import math
 import time
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -55,8 +56,14 @@ def grid_points(grid: Mapping[str, list]) -> list[dict]:
         raise JaxgloveError("plant.grid: expected a table of lists (object_stiffness = [200.0, 5000.0])")
     for name, values in grid.items():
         if name != THETA and name not in glove.PARAMS:
-            raise JaxgloveError(f"plant.grid.{name}: unknown plant parameter (known: theta, {', '.join(sorted(glove.PARAMS))})")
-        if not isinstance(values, list) or not values or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+            raise JaxgloveError(
+                f"plant.grid.{name}: unknown plant parameter (known: theta, {', '.join(sorted(glove.PARAMS))})"
+            )
+        if (
+            not isinstance(values, list)
+            or not values
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+        ):
             raise JaxgloveError(f"plant.grid.{name}: expected a non-empty list of numbers, got {values!r}")
         if name != THETA:
             unit, (lo, hi), _ = glove.PARAMS[name]
@@ -90,9 +97,15 @@ def batched_rollout(variant: str = "sata"):
     return jax.jit(jax.vmap(one, in_axes=(0, 0, 0, None)))
 
 
-def simulate_points(points: list[dict], command: np.ndarray, seed: int = 0, mesh: Any = "auto",
-                    variant: str = "sata", channels: tuple[str, ...] | None = None,
-                    on_device: bool = False) -> dict[str, Any]:
+def simulate_points(
+    points: list[dict],
+    command: np.ndarray,
+    seed: int = 0,
+    mesh: Any = "auto",
+    variant: str = "sata",
+    channels: tuple[str, ...] | None = None,
+    on_device: bool = False,
+) -> dict[str, Any]:
     """Simulates one trial per grid point in one vmapped call, the point axis sharded over ``mesh``.
 
     Returns:
@@ -115,7 +128,9 @@ def simulate_points(points: list[dict], command: np.ndarray, seed: int = 0, mesh
     params = base.replace(**fields)
     theta = np.asarray([p.get(THETA, 0.0) for p in points], np.float32)[idx]
     root = jax.random.key(seed)
-    keys = np.asarray(jax.random.key_data(jax.vmap(lambda i: jax.random.fold_in(root, i))(jnp.arange(n, dtype=jnp.uint32))))[idx]
+    keys = np.asarray(
+        jax.random.key_data(jax.vmap(lambda i: jax.random.fold_in(root, i))(jnp.arange(n, dtype=jnp.uint32)))
+    )[idx]
     params, theta, keys = S.shard_leading((params, theta, keys), mesh)
     cmd = S.replicate(jnp.asarray(command, jnp.float32), mesh)
     out = batched_rollout(variant)(params, theta, keys, cmd)
@@ -128,12 +143,28 @@ def simulate_points(points: list[dict], command: np.ndarray, seed: int = 0, mesh
 def _sata_inputs(r: Mapping[str, np.ndarray], j: int) -> np.ndarray:
     from jaxglove.data.protocols import _tendon
 
-    return np.stack([r["ext_tension_middle"][j], r["ext_tension_index"][j], r["flex_tension"][j], r["encoder"][j],
-                     r["current"][j], _tendon.diff0(r["encoder"][j]), _tendon.diff0(r["current"][j])], axis=1)
+    return np.stack(
+        [
+            r["ext_tension_middle"][j],
+            r["ext_tension_index"][j],
+            r["flex_tension"][j],
+            r["encoder"][j],
+            r["current"][j],
+            _tendon.diff0(r["encoder"][j]),
+            _tendon.diff0(r["current"][j]),
+        ],
+        axis=1,
+    )
 
 
-def run_plant_sweep(plant: Mapping[str, Any], run_dir: str | Path, out: str | Path | None = None, *,
-                    mesh: Any = "auto", progress: bool = False) -> dict:
+def run_plant_sweep(
+    plant: Mapping[str, Any],
+    run_dir: str | Path,
+    out: str | Path | None = None,
+    *,
+    mesh: Any = "auto",
+    progress: bool = False,
+) -> dict:
     """Simulates the ``[plant]`` grid and evaluates the run's estimator on every point. Impure driver.
 
     Args:
@@ -178,7 +209,9 @@ def run_plant_sweep(plant: Mapping[str, Any], run_dir: str | Path, out: str | Pa
         k = float(p.get("object_stiffness", float(np.asarray(_default("object_stiffness")))))
         y = np.stack([r["force"][j], np.full(command.shape[0], k, np.float32)], axis=1)
         pieces.append((Trial(f"p{j}", "test", dict(p)), _sata_inputs(r, j), y))
-    ds = _tendon.assemble("sata", sata.RATE_HZ, sata.INPUTS, sata.TARGETS, sata.UNITS, pieces, {"source": "plant sweep"})
+    ds = _tendon.assemble(
+        "sata", sata.RATE_HZ, sata.INPUTS, sata.TARGETS, sata.UNITS, pieces, {"source": "plant sweep"}
+    )
     pred = predict(run, ds, np.arange(len(points)))
     true_force = np.concatenate([r["force_true"][j] for j in range(len(points))])[pred.ends]
     rows = []
@@ -186,8 +219,15 @@ def run_plant_sweep(plant: Mapping[str, Any], run_dir: str | Path, out: str | Pa
         sel = pred.trial == j
         yt, yp = pred.y_true[sel], pred.y_pred[sel]
         m = M.regression_metrics(yt[:, 0], yp[:, 0])
-        row = {"index": j, "values": p, "rmse": m["rmse"], "mae": m["mae"], "mape": m["mape"],
-               "rmse_true": M.rmse(yp[:, 0] - true_force[sel]), "peak_force": M._f(np.max(r["force_true"][j]))}
+        row = {
+            "index": j,
+            "values": p,
+            "rmse": m["rmse"],
+            "mae": m["mae"],
+            "mape": m["mape"],
+            "rmse_true": M.rmse(yp[:, 0] - true_force[sel]),
+            "peak_force": M._f(np.max(r["force_true"][j])),
+        }
         if "stiffness" in pred.target_names:
             s = pred.target_names.index("stiffness")
             row["stiffness_rmse"] = M.rmse(yp[:, s] - yt[:, s])
@@ -202,10 +242,15 @@ def run_plant_sweep(plant: Mapping[str, Any], run_dir: str | Path, out: str | Pa
         "grid": grid,
         "plant": {k: v for k, v in plant.items() if k != "grid"},
         "samples_per_trial": int(command.shape[0]),
-        "devices": len(jax.devices()) if mesh == "auto" and len(jax.devices()) > 1 else (1 if mesh in (None, "auto") else int(mesh.devices.size)),
+        "devices": len(jax.devices())
+        if mesh == "auto" and len(jax.devices()) > 1
+        else (1 if mesh in (None, "auto") else int(mesh.devices.size)),
         "points": rows,
-        "summary": {"rmse_min": min(rm) if rm else math.nan, "rmse_max": max(rm) if rm else math.nan,
-                    "rmse_mean": float(np.mean(rm)) if rm else None},
+        "summary": {
+            "rmse_min": min(rm) if rm else math.nan,
+            "rmse_max": max(rm) if rm else math.nan,
+            "rmse_mean": float(np.mean(rm)) if rm else None,
+        },
         "simulate_s": round(sim_s, 3),
         "wall_s": round(time.perf_counter() - t0, 3),
     }
@@ -213,9 +258,13 @@ def run_plant_sweep(plant: Mapping[str, Any], run_dir: str | Path, out: str | Pa
         out.mkdir(parents=True, exist_ok=True)
         report.write_json(res, out / "results.json")
         keys = list(grid)
-        table = report.markdown_table([*keys, "RMSE (N)", "MAE (N)", "MAPE (%)", "RMSE vs true (N)", "peak force (N)"],
-                                      [[*(x["values"][k] for k in keys), x["rmse"], x["mae"], x["mape"], x["rmse_true"],
-                                        x["peak_force"]] for x in rows])
+        table = report.markdown_table(
+            [*keys, "RMSE (N)", "MAE (N)", "MAPE (%)", "RMSE vs true (N)", "peak force (N)"],
+            [
+                [*(x["values"][k] for k in keys), x["rmse"], x["mae"], x["mape"], x["rmse_true"], x["peak_force"]]
+                for x in rows
+            ],
+        )
         (out / "table.md").write_text(f"# Plant sweep of {run_dir} ({run.model.name})\n\n" + table)
         plot_heatmap(res, out / "heatmap.png")
     return res
@@ -249,7 +298,11 @@ def plot_heatmap(res: dict, path: Path) -> None:
         grid = np.full((len(vb), len(va)), np.nan)
         for i, y in enumerate(vb):
             for j, x in enumerate(va):
-                v = [p["rmse"] for p in res["points"] if p["values"][a] == x and p["values"][b] == y and p["rmse"] is not None]
+                v = [
+                    p["rmse"]
+                    for p in res["points"]
+                    if p["values"][a] == x and p["values"][b] == y and p["rmse"] is not None
+                ]
                 if v:
                     grid[i, j] = np.mean(v)
         im = ax.imshow(grid, aspect="auto", origin="lower", cmap="magma")
@@ -262,10 +315,15 @@ def plot_heatmap(res: dict, path: Path) -> None:
             for j in range(len(va)):
                 if np.isfinite(grid[i, j]):
                     bright = grid[i, j] > np.nanmean(grid)
-                    ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=7, color="k" if bright else "w")
+                    ax.text(
+                        j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=7, color="k" if bright else "w"
+                    )
     if a == "object_stiffness":
         soft = [o["stiffness_mean"] for n, o in sata.OBJECTS.items() if n in sata.MAIN_OBJECTS and not o["rigid"]]
-        ax.set_title(f"{res['model']}: force RMSE over the plant grid\n(training objects {min(soft):g}-{max(soft):g} N/m + rigid)", fontsize=9)
+        ax.set_title(
+            f"{res['model']}: force RMSE over the plant grid\n(training objects {min(soft):g}-{max(soft):g} N/m + rigid)",
+            fontsize=9,
+        )
     else:
         ax.set_title(f"{res['model']}: force RMSE across the plant grid")
     save_png(fig, path, dpi=120)

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -64,15 +65,26 @@ def write_train_outputs(res: dict, dataset, out: Path) -> None:
     axes = list(res["axes"])
     unit = next((m["metrics"].get("unit") for m in res["members"] if m["metrics"].get("unit")), "")
     headers = ["member", "group", *axes, f"RMSE ({unit})", f"MAE ({unit})", "MAPE (%)", "best epoch", "best val loss"]
-    rows = [[m["index"], m["group"], *(m["overrides"].get(a) for a in axes), m["metrics"].get("rmse"),
-             m["metrics"].get("mae"), m["metrics"].get("mape"), m["best_epoch"], m["best_val_loss"]]
-            for m in res["members"]]
+    rows = [
+        [
+            m["index"],
+            m["group"],
+            *(m["overrides"].get(a) for a in axes),
+            m["metrics"].get("rmse"),
+            m["metrics"].get("mae"),
+            m["metrics"].get("mape"),
+            m["best_epoch"],
+            m["best_val_loss"],
+        ]
+        for m in res["members"]
+    ]
     text = f"# Sweep ({res['split']} split)\n\n" + markdown_table(headers, rows)
     summary = _summary_by_first_axis(res)
     if summary:
         a = axes[0]
         text += f"\n## Mean over the other axes, by `{a}`\n\n" + markdown_table(
-            [a, "members", f"RMSE mean ({unit})", "RMSE std", f"MAE mean ({unit})"], summary)
+            [a, "members", f"RMSE mean ({unit})", "RMSE std", f"MAE mean ({unit})"], summary
+        )
     (out / "table.md").write_text(text)
     plot_train(res, dataset, out / "sweep.png")
 
@@ -87,8 +99,15 @@ def _summary_by_first_axis(res: dict) -> list:
         ms = [m for m in res["members"] if m["overrides"].get(a) == v and m["metrics"].get("rmse") is not None]
         r = [m["metrics"]["rmse"] for m in ms]
         e = [m["metrics"]["mae"] for m in ms]
-        rows.append([v, len(ms), float(np.mean(r)) if r else None, float(np.std(r)) if r else None,
-                     float(np.mean(e)) if e else None])
+        rows.append(
+            [
+                v,
+                len(ms),
+                float(np.mean(r)) if r else None,
+                float(np.std(r)) if r else None,
+                float(np.mean(e)) if e else None,
+            ]
+        )
     return rows
 
 
@@ -105,8 +124,10 @@ def plot_train(res: dict, dataset, path: Path) -> None:
     pos = {str(v): i for i, v in enumerate(values)}
     xs = [pos[str(m["overrides"].get(a))] for m in members]
     ax0.scatter(xs, [m["metrics"]["rmse"] for m in members], s=18, alpha=0.7, label="members")
-    means = [np.mean([m["metrics"]["rmse"] for m in members if str(m["overrides"].get(a)) == lab] or [np.nan])
-             for lab in labels]
+    means = [
+        np.mean([m["metrics"]["rmse"] for m in members if str(m["overrides"].get(a)) == lab] or [np.nan])
+        for lab in labels
+    ]
     ax0.plot(range(len(labels)), means, "k-o", label="mean")
     ax0.set_xticks(range(len(labels)), labels)
     ax0.set_xlabel(a or "member")
@@ -120,8 +141,11 @@ def plot_train(res: dict, dataset, path: Path) -> None:
         grid = np.full((len(labels), len(objs)), np.nan)
         for i, lab in enumerate(labels):
             for j, o in enumerate(objs):
-                v = [m["metrics"]["per_object"].get(o) for m in members
-                     if str(m["overrides"].get(a)) == lab and m["metrics"]["per_object"].get(o) is not None]
+                v = [
+                    m["metrics"]["per_object"].get(o)
+                    for m in members
+                    if str(m["overrides"].get(a)) == lab and m["metrics"]["per_object"].get(o) is not None
+                ]
                 if v:
                     grid[i, j] = np.mean(v)
         im = ax1.imshow(grid, aspect="auto", cmap="viridis", origin="lower")

@@ -22,8 +22,9 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 from jaxglove.config import CONFIG_DIR, ConfigError, apply_overrides, read_toml
 

@@ -5,7 +5,7 @@ See ``docs/train.md``. The public API, one name a line:
 
 from jaxglove.train.config import TrainConfig, load_config
 from jaxglove.train.evaluation import Predictions, Run, evaluate, load_run, predict
-from jaxglove.train.loop import TrainResult, TrainingDiverged, make_epoch_fn, make_eval_fn, optimizer, train
+from jaxglove.train.loop import TrainingDiverged, TrainResult, make_epoch_fn, make_eval_fn, optimizer, train
 
 __all__ = [
     "Predictions",

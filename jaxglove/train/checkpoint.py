@@ -25,11 +25,10 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import pickle
-import shutil
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -74,7 +73,9 @@ def _manager(directory: Path, read_only: bool = False):
     try:
         return ocp.CheckpointManager(directory.absolute(), item_names=("state", "meta"), options=options)
     except Exception as err:  # noqa: BLE001 - orbax raises many types on foreign directories
-        raise CheckpointError(f"{directory}: cannot open checkpoints ({type(err).__name__}: {_first_line(err)})") from None
+        raise CheckpointError(
+            f"{directory}: cannot open checkpoints ({type(err).__name__}: {_first_line(err)})"
+        ) from None
 
 
 def _first_line(err: BaseException) -> str:
@@ -135,7 +136,9 @@ def _restore(mngr, step: int, template: dict | None, run_dir: Path) -> tuple[dic
     import orbax.checkpoint as ocp
 
     try:
-        state_args = ocp.args.StandardRestore(_abstract(template)) if template is not None else ocp.args.StandardRestore()
+        state_args = (
+            ocp.args.StandardRestore(_abstract(template)) if template is not None else ocp.args.StandardRestore()
+        )
         out = mngr.restore(step, args=ocp.args.Composite(state=state_args, meta=ocp.args.JsonRestore()))
         state, meta = out["state"], out["meta"]
     except Exception as err:  # noqa: BLE001 - truncated files, wrong tree, foreign data: all one message
@@ -169,8 +172,18 @@ class RunWriter:
         run whose config or data differ from this one's.
     """
 
-    def __init__(self, run_dir: Path, cfg: TrainConfig, normalizer: Normalizer, *, input_names: Sequence[str],
-                 target_names: Sequence[str], units: dict, dataset_info: dict, resume: bool = False):
+    def __init__(
+        self,
+        run_dir: Path,
+        cfg: TrainConfig,
+        normalizer: Normalizer,
+        *,
+        input_names: Sequence[str],
+        target_names: Sequence[str],
+        units: dict,
+        dataset_info: dict,
+        resume: bool = False,
+    ):
         self.run_dir = Path(run_dir)
         self.cfg = cfg
         self.normalizer = normalizer
@@ -287,8 +300,12 @@ class RunWriter:
         metric = float(val) if val is not None and np.isfinite(val) else float("inf")
         meta = self._meta(0, rec)
         meta["fitted"] = True
-        self.mngr.save(0, args=ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta)),
-                       metrics={"val_loss": metric}, force=True)
+        self.mngr.save(
+            0,
+            args=ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta)),
+            metrics={"val_loss": metric},
+            force=True,
+        )
         self.mngr.wait_until_finished()
         self.last_saved = 0
 

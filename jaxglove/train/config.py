@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 from jaxglove.config import ConfigError, apply_overrides, dumps_toml, from_dict, read_toml, to_dict
 
@@ -122,7 +123,9 @@ def config_from_dict(data: Mapping[str, Any]) -> TrainConfig:
     return from_dict(TrainConfig, data)
 
 
-def load_config(path: str | Path | None = None, overrides: Sequence[str] = (), base: Mapping | None = None) -> TrainConfig:
+def load_config(
+    path: str | Path | None = None, overrides: Sequence[str] = (), base: Mapping | None = None
+) -> TrainConfig:
     """Reads ``path`` (or starts from ``base``), applies ``--set`` overrides, returns the config.
 
     Args:

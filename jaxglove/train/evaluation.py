@@ -11,8 +11,9 @@ target at its last step, so the first ``T - 1`` samples of each trial are not ev
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NamedTuple, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -66,7 +67,9 @@ def load_run(run_dir: str | Path, which: str = "best") -> Run:
     info = read_run_json(run_dir)
     config = read_run_config(run_dir)
     if config.model_name != info["model"]:
-        raise JaxgloveError(f"{run_dir}: run.json is for model '{info['model']}' but config.json for '{config.model_name}'")
+        raise JaxgloveError(
+            f"{run_dir}: run.json is for model '{info['model']}' but config.json for '{config.model_name}'"
+        )
     model = config.build_model()
     params, meta = restore_params(run_dir, model, which)
     if meta.get("model") != config.model_name:
@@ -163,15 +166,22 @@ def evaluate(
     model = run.model
     ids = dataset.trial_indices(split)
     if len(ids) == 0:
-        raise JaxgloveError(f"the dataset has no '{split}' trials (splits: {', '.join(sorted({t.split for t in dataset.trials}))})")
+        raise JaxgloveError(
+            f"the dataset has no '{split}' trials (splits: {', '.join(sorted({t.split for t in dataset.trials}))})"
+        )
     p = predict(run, dataset, ids, run.config.eval_batch_size)
     if len(p.ends) == 0:
         raise JaxgloveError(f"no window of length {_window(model)} fits in the '{split}' trials")
     names = p.target_names
     position_model = any(n.endswith("_tip_x") for n in names)
     units = {n: dataset.units.get(n, "") for n in names}
-    out: dict[str, Any] = {"model": model.name, "split": split, "n_windows": int(len(p.ends)),
-                           "n_trials": int(len(ids)), "mape_min_abs": mape_min}
+    out: dict[str, Any] = {
+        "model": model.name,
+        "split": split,
+        "n_windows": int(len(p.ends)),
+        "n_trials": int(len(ids)),
+        "mape_min_abs": mape_min,
+    }
     if position_model:
         head = M.regression_metrics(p.y_true, p.y_pred, mape_min)
         out["unit"] = units[names[0]]
@@ -185,8 +195,13 @@ def evaluate(
     err0 = p.y_pred[:, 0] - p.y_true[:, 0]
     if position_model:
         e = np.sqrt(np.mean((p.y_pred - p.y_true) ** 2, axis=1))
-        out["per_object"] = {o: {"rmse": M.rmse(np.sqrt(np.mean((p.y_pred - p.y_true)[objects == o] ** 2, axis=1))),
-                                 "n": int(np.sum(objects == o))} for o in sorted(set(objects.tolist()))}
+        out["per_object"] = {
+            o: {
+                "rmse": M.rmse(np.sqrt(np.mean((p.y_pred - p.y_true)[objects == o] ** 2, axis=1))),
+                "n": int(np.sum(objects == o)),
+            }
+            for o in sorted(set(objects.tolist()))
+        }
         scale = 1000.0 if units.get(names[0]) == "m" else 1.0
         out["fingertips"] = M.fingertip_metrics(names, p.y_true, p.y_pred, scale)
         out["fingertip_unit"] = "mm" if scale == 1000.0 else units.get(names[0])
@@ -212,8 +227,14 @@ def evaluate(
     for i in ids:
         m = p.trial == i
         if np.any(m):
-            tr.append({"trial": int(i), "object": dataset.trials[i].object, "rmse": M.rmse(per_trial_err[m]),
-                       "n": int(np.sum(m))})
+            tr.append(
+                {
+                    "trial": int(i),
+                    "object": dataset.trials[i].object,
+                    "rmse": M.rmse(per_trial_err[m]),
+                    "n": int(np.sum(m)),
+                }
+            )
     tr.sort(key=lambda d: -(d["rmse"] or 0.0))
     out["worst_trials"] = tr[:worst]
     return out

@@ -18,8 +18,9 @@ import dataclasses
 import functools
 import math
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, NamedTuple, Sequence
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -292,11 +293,26 @@ def prepare(cfg: TrainConfig, dataset: Dataset, label: str = "") -> Prepared:
     val_ends = windows.window_ends(dataset.offsets, val_ids, window, cfg.stride)
     if len(train_ends) == 0:
         raise JaxgloveError(f"{where}no training window of length {window} fits in the training trials")
-    return Prepared(cfg, net, window, input_names, x_raw, y_raw, weights, train_ids, val_ids, normalizer,
-                    train_ends, val_ends, val_weights)
+    return Prepared(
+        cfg,
+        net,
+        window,
+        input_names,
+        x_raw,
+        y_raw,
+        weights,
+        train_ids,
+        val_ids,
+        normalizer,
+        train_ends,
+        val_ends,
+        val_weights,
+    )
 
 
-def select_channels(dataset: Dataset, inputs: Sequence[str] | None, targets: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+def select_channels(
+    dataset: Dataset, inputs: Sequence[str] | None, targets: Sequence[str]
+) -> tuple[np.ndarray, np.ndarray]:
     """``(x [N, F], y [N, Y])`` of the named input and target channels, in the given order.
 
     Raises:
@@ -421,8 +437,21 @@ def train(
     if isinstance(model, str):
         model = {"name": model}
     cfg = TrainConfig(protocol=protocol or dataset.protocol, epochs=epochs, model=dict(model), **options)
-    (cfg, net, window, input_names, x_raw, y_raw, weights, train_ids, val_ids, normalizer, train_ends,
-     val_ends, val_weights) = prepare(cfg, dataset)
+    (
+        cfg,
+        net,
+        window,
+        input_names,
+        x_raw,
+        y_raw,
+        weights,
+        train_ids,
+        val_ids,
+        normalizer,
+        train_ends,
+        val_ends,
+        val_weights,
+    ) = prepare(cfg, dataset)
 
     run = None
     if run_dir is not None:
@@ -443,8 +472,22 @@ def train(
         )
 
     if not net.trainable:
-        return _fit(net, cfg, dataset, x_raw, y_raw, normalizer, train_ends, val_ends, window, val_weights, run,
-                    train_ids, val_ids, progress_fn)
+        return _fit(
+            net,
+            cfg,
+            dataset,
+            x_raw,
+            y_raw,
+            normalizer,
+            train_ends,
+            val_ends,
+            window,
+            val_weights,
+            run,
+            train_ids,
+            val_ids,
+            progress_fn,
+        )
 
     tx = optimizer(cfg.learning_rate, cfg.weight_decay)
     xn = jnp.asarray(normalizer.x(x_raw))
@@ -452,8 +495,9 @@ def train(
     d_train_ends = jnp.asarray(train_ends, jnp.int32)
     val_b, val_m = pad_batches(val_ends, cfg.eval_batch_size)
     val_b, val_m = jnp.asarray(val_b), jnp.asarray(val_m)
-    epoch_fn = _epoch_fn(net.name, net.config, cfg.learning_rate, cfg.weight_decay, cfg.batch_size, window,
-                         cfg.noise_std, weights)
+    epoch_fn = _epoch_fn(
+        net.name, net.config, cfg.learning_rate, cfg.weight_decay, cfg.batch_size, window, cfg.noise_std, weights
+    )
     val_loss_fn, _ = _eval_fns(net.name, net.config, window, val_weights)
 
     start = 0
@@ -484,8 +528,14 @@ def train(
         improved = val < best_val
         if improved:
             best_val, best_epoch = val, epoch
-        rec = {"epoch": epoch, "train_loss": loss, "val_loss": val, "best_val_loss": best_val,
-               "best_epoch": best_epoch, "time_s": round(time.perf_counter() - t0, 4)}
+        rec = {
+            "epoch": epoch,
+            "train_loss": loss,
+            "val_loss": val,
+            "best_val_loss": best_val,
+            "best_epoch": best_epoch,
+            "time_s": round(time.perf_counter() - t0, 4),
+        }
         if improved:
             # Copies: the live buffers are donated to the next epoch.
             pending = (epoch, jax.tree.map(jnp.copy, params), jax.tree.map(jnp.copy, opt_state), rec)
@@ -507,12 +557,37 @@ def train(
         run.close()
     elif best_params is None:
         best_params = params
-    return TrainResult(net, params, best_params, best_epoch, best_val, normalizer, cfg, history, train_ids,
-                       val_ids, None if run is None else run.run_dir)
+    return TrainResult(
+        net,
+        params,
+        best_params,
+        best_epoch,
+        best_val,
+        normalizer,
+        cfg,
+        history,
+        train_ids,
+        val_ids,
+        None if run is None else run.run_dir,
+    )
 
 
-def _fit(net, cfg, dataset, x_raw, y_raw, normalizer, train_ends, val_ends, window, weights, run, train_ids,
-         val_ids, progress_fn):
+def _fit(
+    net,
+    cfg,
+    dataset,
+    x_raw,
+    y_raw,
+    normalizer,
+    train_ends,
+    val_ends,
+    window,
+    weights,
+    run,
+    train_ids,
+    val_ids,
+    progress_fn,
+):
     """Fits a non-gradient model (``lr``, ``rf``) on (a seeded subsample of) the training windows."""
     if net.fit is None:
         raise JaxgloveError(f"model '{net.name}' is not trainable and has no fit()")
@@ -532,16 +607,24 @@ def _fit(net, cfg, dataset, x_raw, y_raw, normalizer, train_ends, val_ends, wind
     if len(val_ends):
         pred = predict_numpy(net, params, xn, val_ends, window, cfg.eval_batch_size)
         val = float(np.mean(np.sum(w * (pred - yn[val_ends]) ** 2, axis=-1)))
-    rec = {"epoch": 0, "train_loss": math.nan, "val_loss": val, "best_val_loss": val, "best_epoch": 0,
-           "time_s": round(time.perf_counter() - t0, 4), "fit_windows": int(len(ends))}
+    rec = {
+        "epoch": 0,
+        "train_loss": math.nan,
+        "val_loss": val,
+        "best_val_loss": val,
+        "best_epoch": 0,
+        "time_s": round(time.perf_counter() - t0, 4),
+        "fit_windows": int(len(ends)),
+    }
     if run is not None:
         run.save_fitted(params, rec)
         run.log(rec)
         run.close()
     if progress_fn is not None:
         progress_fn(0, rec)
-    return TrainResult(net, params, params, 0, val, normalizer, cfg, [rec], train_ids, val_ids,
-                       None if run is None else run.run_dir)
+    return TrainResult(
+        net, params, params, 0, val, normalizer, cfg, [rec], train_ids, val_ids, None if run is None else run.run_dir
+    )
 
 
 def predict_numpy(net, params, xn: np.ndarray, ends: np.ndarray, window: int, batch_size: int = 1024) -> np.ndarray:
@@ -564,8 +647,11 @@ def predict_numpy(net, params, xn: np.ndarray, ends: np.ndarray, window: int, ba
     for i in range(0, len(ends), batch):
         e = ends[i : i + batch]
         xw = xn[e[:, None] + offs[None, :]]
-        outs.append(np.asarray(jax.vmap(net.predict, (None, 0))(params, xw) if _jittable(params) else
-                               _batched_predict(net, params, xw)))
+        outs.append(
+            np.asarray(
+                jax.vmap(net.predict, (None, 0))(params, xw) if _jittable(params) else _batched_predict(net, params, xw)
+            )
+        )
     return np.concatenate(outs).astype(np.float32)
 
 

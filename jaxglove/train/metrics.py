@@ -18,7 +18,7 @@ that ``json.dumps`` accepts. Conventions:
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -76,7 +76,10 @@ def regression_metrics(y_true: np.ndarray, y_pred: np.ndarray, min_abs: float = 
 def group_metrics(groups: Sequence, y_true: np.ndarray, y_pred: np.ndarray, min_abs: float = MAPE_MIN_ABS) -> dict:
     """`regression_metrics` per group label (e.g. object), labels in sorted order."""
     groups = np.asarray(groups)
-    return {str(g): regression_metrics(y_true[groups == g], y_pred[groups == g], min_abs) for g in sorted(set(groups.tolist()))}
+    return {
+        str(g): regression_metrics(y_true[groups == g], y_pred[groups == g], min_abs)
+        for g in sorted(set(groups.tolist()))
+    }
 
 
 def binned_rmse(values: np.ndarray, err: np.ndarray, edges: Sequence[float]) -> list[dict]:
@@ -86,8 +89,14 @@ def binned_rmse(values: np.ndarray, err: np.ndarray, edges: Sequence[float]) -> 
     out = []
     for lo, hi in zip(edges[:-1], edges[1:]):
         m = (values >= lo) & (values < hi)
-        out.append({"lo": _f(lo) if math.isfinite(lo) else None, "hi": _f(hi) if math.isfinite(hi) else None,
-                    "rmse": rmse(err[m]), "n": int(np.sum(m))})
+        out.append(
+            {
+                "lo": _f(lo) if math.isfinite(lo) else None,
+                "hi": _f(hi) if math.isfinite(hi) else None,
+                "rmse": rmse(err[m]),
+                "n": int(np.sum(m)),
+            }
+        )
     return out
 
 
@@ -102,7 +111,9 @@ def force_ranges(y_true: np.ndarray, y_pred: np.ndarray, width: float = FORCE_BI
     return binned_rmse(y_true, np.asarray(y_pred) - y_true, edges.tolist())
 
 
-def angle_ranges(angle_deg: np.ndarray, err: np.ndarray, width: float = ANGLE_BIN_DEG, top: float = ANGLE_MAX_DEG) -> list[dict]:
+def angle_ranges(
+    angle_deg: np.ndarray, err: np.ndarray, width: float = ANGLE_BIN_DEG, top: float = ANGLE_MAX_DEG
+) -> list[dict]:
     """RMSE per bending-angle range (degrees) at the windows' last step (BT Fig. 6(b)); one bin above ``top``."""
     edges = [*np.arange(0.0, top + width / 2, width).tolist(), math.inf]
     angle = np.asarray(angle_deg, np.float64)
@@ -120,7 +131,11 @@ def extremes_rmse(score: np.ndarray, err: np.ndarray, k: int) -> dict:
     """RMSE of the ``k`` windows with the smallest and the ``k`` with the largest ``score``."""
     order = np.argsort(np.asarray(score), kind="stable")
     k = int(min(k, len(order)))
-    return {"k": k, "smallest": rmse(np.asarray(err)[order[:k]]), "largest": rmse(np.asarray(err)[order[len(order) - k:]])}
+    return {
+        "k": k,
+        "smallest": rmse(np.asarray(err)[order[:k]]),
+        "largest": rmse(np.asarray(err)[order[len(order) - k :]]),
+    }
 
 
 def trajectory_extent(points: np.ndarray, max_points: int = 4000) -> float:
@@ -164,8 +179,12 @@ def fingertip_metrics(target_names: Sequence[str], y_true: np.ndarray, y_pred: n
         e = np.linalg.norm(p - t, axis=1)
         r = float(np.sqrt(np.mean(e**2)))
         dist = trajectory_extent(t)
-        out[finger] = {"max_error": _f(e.max()), "rmse": _f(r), "distance": _f(dist),
-                       "nrmse": _f(100.0 * r / dist) if dist > 0 else None}
+        out[finger] = {
+            "max_error": _f(e.max()),
+            "rmse": _f(r),
+            "distance": _f(dist),
+            "nrmse": _f(100.0 * r / dist) if dist > 0 else None,
+        }
     if out:
         keys = ("max_error", "rmse", "distance", "nrmse")
         out["average"] = {k: _f(np.mean([v[k] for v in out.values() if v[k] is not None])) for k in keys}

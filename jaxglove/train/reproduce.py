@@ -24,8 +24,9 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -38,11 +39,23 @@ from jaxglove.errors import JaxgloveError
 # the extra tables.
 PAPERS: dict[str, dict[str, Any]] = {
     "sata": {
-        "models": [("lr", "lr"), ("rf", "rf"), ("fc", "fc"), ("lstm", "lstm"), ("lstm_stiffness", "lstm_stiffness"),
-                   ("sata_lstm", "sata_lstm")],
+        "models": [
+            ("lr", "lr"),
+            ("rf", "rf"),
+            ("fc", "fc"),
+            ("lstm", "lstm"),
+            ("lstm_stiffness", "lstm_stiffness"),
+            ("sata_lstm", "sata_lstm"),
+        ],
         "splits": ("test", "daily", "repeat"),
-        "labels": {"lr": "LR", "rf": "RF", "fc": "FC", "lstm": "LSTM", "lstm_stiffness": "LSTM+Stiffness",
-                   "sata_lstm": "SATA-LSTM"},
+        "labels": {
+            "lr": "LR",
+            "rf": "RF",
+            "fc": "FC",
+            "lstm": "LSTM",
+            "lstm_stiffness": "LSTM+Stiffness",
+            "sata_lstm": "SATA-LSTM",
+        },
     },
     "bt": {
         "models": [("lstm", "lstm_bt"), ("lstm_boa", "lstm_boa"), ("bt_lstm", "bt_lstm")],
@@ -69,8 +82,16 @@ QUICK: dict[str, dict[str, list[str]]] = {
         "t_study": ["epochs=8", "stride=8"],
     },
     "bt": {
-        "*": ["stride=4", "batch_size=64", "learning_rate=5e-3", "val_fraction=0.15", "epochs=15", "checkpoint_every=5",
-              "model.hidden_size=16", "model.num_layers=2"],
+        "*": [
+            "stride=4",
+            "batch_size=64",
+            "learning_rate=5e-3",
+            "val_fraction=0.15",
+            "epochs=15",
+            "checkpoint_every=5",
+            "model.hidden_size=16",
+            "model.num_layers=2",
+        ],
     },
     "sgpn": {
         "*": ["epochs=100", "checkpoint_every=20"],
@@ -84,7 +105,7 @@ QUICK_EXTREMES_K = 500
 def _model_key(override: str) -> str | None:
     """``K`` of a ``model.K=V`` override, else None."""
     k = override.split("=", 1)[0].strip()
-    return k[len("model."):] if k.startswith("model.") else None
+    return k[len("model.") :] if k.startswith("model.") else None
 
 
 def _applies(override: str, model_name: str) -> bool:
@@ -177,7 +198,9 @@ def reproduce(
     if models is not None:
         unknown = sorted(set(models) - {k for k, _ in spec["models"]})
         if unknown:
-            raise JaxgloveError(f"unknown model '{unknown[0]}' for {paper} (choose from {', '.join(k for k, _ in spec['models'])})")
+            raise JaxgloveError(
+                f"unknown model '{unknown[0]}' for {paper} (choose from {', '.join(k for k, _ in spec['models'])})"
+            )
     names = {k: read_toml(config_dir / f"{c}.toml").get("model", {}).get("name", k) for k, c in selected}
     _check_model_overrides(overrides, list(names.values()))
     out.mkdir(parents=True, exist_ok=True)
@@ -220,9 +243,16 @@ def reproduce(
         progress("model", {"model": key, "epochs": cfg.epochs})
         if not _complete(run_dir, cfg.epochs):
             opts = {k: v for k, v in to_dict(cfg).items() if k not in ("model", "epochs", "protocol")}
-            train(ds, model=cfg.model, epochs=cfg.epochs, protocol=cfg.protocol, run_dir=run_dir,
-                  resume=run_dir.exists(), progress_fn=lambda e, rec, k=key: progress("epoch", {"model": k, **rec}),
-                  **opts)
+            train(
+                ds,
+                model=cfg.model,
+                epochs=cfg.epochs,
+                protocol=cfg.protocol,
+                run_dir=run_dir,
+                resume=run_dir.exists(),
+                progress_fn=lambda e, rec, k=key: progress("epoch", {"model": k, **rec}),
+                **opts,
+            )
         wall[f"train_{key}_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         run = load_run(run_dir)
@@ -231,8 +261,11 @@ def reproduce(
         evals[key] = {s: evaluate(run, ds, s, extremes_k=k_ext) for s in splits}
         wall[f"eval_{key}_s"] = time.perf_counter() - t0
         test = evals[key]["test"]
-        results["models"][key] = {**_sub(test, ("rmse", "mae", "mape", "unit", "n_windows")),
-                                  "epochs": cfg.epochs, "train_time_s": round(wall[f"train_{key}_s"], 2)}
+        results["models"][key] = {
+            **_sub(test, ("rmse", "mae", "mape", "unit", "n_windows")),
+            "epochs": cfg.epochs,
+            "train_time_s": round(wall[f"train_{key}_s"], 2),
+        }
         results["configs"][key] = to_dict(cfg)
         progress("done", {"model": key, "rmse": test["rmse"]})
 
@@ -294,14 +327,19 @@ def _sata_extras(results: dict, evals: dict, ds: Dataset, quick: bool) -> None:
     results["per_object"] = {k: {o: v["rmse"] for o, v in e["test"]["per_object"].items()} for k, e in evals.items()}
     # Section IV-B reports the stiffness error of the deformable objects, within 7.1 % of their stiffness.
     results["stiffness"] = {
-        k: {"rmse": e["test"]["targets"]["stiffness"]["rmse"],
+        k: {
+            "rmse": e["test"]["targets"]["stiffness"]["rmse"],
             "rmse_deformable": _pooled_rmse(e["test"]["per_object_stiffness"], lambda o: o not in rigid),
             "per_object": {o: v["rmse"] for o, v in e["test"]["per_object_stiffness"].items()},
-            "mape_per_object": {o: v["mape"] for o, v in e["test"]["per_object_stiffness"].items()}}
-        for k, e in evals.items() if "stiffness" in e["test"]["targets"]
+            "mape_per_object": {o: v["mape"] for o, v in e["test"]["per_object_stiffness"].items()},
+        }
+        for k, e in evals.items()
+        if "stiffness" in e["test"]["targets"]
     }
     results["repeat"] = {k: _metrics3(e["repeat"]) for k, e in evals.items() if "repeat" in e}
-    results["daily"] = {k: {o: v["rmse"] for o, v in e["daily"]["per_object"].items()} for k, e in evals.items() if "daily" in e}
+    results["daily"] = {
+        k: {o: v["rmse"] for o, v in e["daily"]["per_object"].items()} for k, e in evals.items() if "daily" in e
+    }
     results["worst_trials"] = {k: e["test"]["worst_trials"] for k, e in evals.items()}
 
 
@@ -313,8 +351,11 @@ def _bt_extras(results: dict, evals: dict, ds: Dataset, quick: bool) -> None:
     if quick:
         results["bending_change_note"] = f"quick mode: {QUICK_EXTREMES_K} windows instead of the paper's {EXTREMES_K}"
     results["dynamic"] = {k: _metrics3(e["dynamic"]) for k, e in evals.items() if "dynamic" in e}
-    results["repeat"] = {k: {**_metrics3(e["repeat"]), "std": e["repeat"].get("abs_error_std")} for k, e in evals.items()
-                         if "repeat" in e}
+    results["repeat"] = {
+        k: {**_metrics3(e["repeat"]), "std": e["repeat"].get("abs_error_std")}
+        for k, e in evals.items()
+        if "repeat" in e
+    }
     results["worst_trials"] = {k: e["test"]["worst_trials"] for k, e in evals.items()}
 
 
@@ -342,13 +383,25 @@ def _t_study(ds, out: Path, config_dir: Path, quick: bool, overrides, progress, 
         progress("model", {"model": f"sata_lstm T={t}", "epochs": cfg.epochs})
         if not _complete(run_dir, cfg.epochs):
             opts = {k: v for k, v in to_dict(cfg).items() if k not in ("model", "epochs", "protocol")}
-            train(ds, model=cfg.model, epochs=cfg.epochs, protocol=cfg.protocol, run_dir=run_dir,
-                  resume=run_dir.exists(), progress_fn=lambda e, rec, t=t: progress("epoch", {"model": f"T={t}", **rec}),
-                  **opts)
+            train(
+                ds,
+                model=cfg.model,
+                epochs=cfg.epochs,
+                protocol=cfg.protocol,
+                run_dir=run_dir,
+                resume=run_dir.exists(),
+                progress_fn=lambda e, rec, t=t: progress("epoch", {"model": f"T={t}", **rec}),
+                **opts,
+            )
         run = load_run(run_dir)
         ev = evaluate(run, ds, "test")
-        study[str(t)] = {"rmse": ev["rmse"], "mae": ev["mae"], "time_per_estimate_s": _time_per_estimate(run),
-                         "epochs": cfg.epochs, "run": str(run_dir.relative_to(out))}
+        study[str(t)] = {
+            "rmse": ev["rmse"],
+            "mae": ev["mae"],
+            "time_per_estimate_s": _time_per_estimate(run),
+            "epochs": cfg.epochs,
+            "run": str(run_dir.relative_to(out)),
+        }
         wall[f"t_study_T{t}_s"] = time.perf_counter() - t0
         if t != 40 or quick:
             progress("t_done", {"T": t})
@@ -366,8 +419,11 @@ def _claims(paper: str, results: dict) -> list[tuple[str, str, str, str, bool]]:
             out += [(f"{c} (deformable objects only)", *c.split(" < "), "rmse_deformable", False) for c in _SATA_CLAIMS]
         return out
     if paper == "bt":
-        return [("bt_lstm <= lstm_boa", "bt_lstm", "lstm_boa", "rmse", True),
-                ("bt_lstm < lstm", "bt_lstm", "lstm", "rmse", False), ("lstm_boa < lstm", "lstm_boa", "lstm", "rmse", False)]
+        return [
+            ("bt_lstm <= lstm_boa", "bt_lstm", "lstm_boa", "rmse", True),
+            ("bt_lstm < lstm", "bt_lstm", "lstm", "rmse", False),
+            ("lstm_boa < lstm", "lstm_boa", "lstm", "rmse", False),
+        ]
     return []
 
 
@@ -412,47 +468,113 @@ def tables_markdown(results: dict) -> str:
         head = ["model", f"RMSE ({unit})", f"MAE ({unit})", "MAPE (%)"]
         if extra:
             head.append(f"RMSE without rigid {', '.join(results.get('rigid_objects', []))} ({unit})")
-        parts.append(_table(head, [[labels.get(k, k), _n(v["rmse"]), _n(v["mae"]), _n(v["mape"], 1),
-                                    *([_n(v.get("rmse_deformable"))] if extra else [])] for k, v in models.items()]))
+        parts.append(
+            _table(
+                head,
+                [
+                    [
+                        labels.get(k, k),
+                        _n(v["rmse"]),
+                        _n(v["mae"]),
+                        _n(v["mape"], 1),
+                        *([_n(v.get("rmse_deformable"))] if extra else []),
+                    ]
+                    for k, v in models.items()
+                ],
+            )
+        )
     if paper == "sata":
         objs = sorted({o for d in results["per_object"].values() for o in d})
         parts.append("\n## RMSE (N) per object (Table IV)\n")
-        parts.append(_table(["model", *objs], [[labels.get(k, k), *(_n(d.get(o), 2) for o in objs)]
-                                               for k, d in results["per_object"].items()]))
+        parts.append(
+            _table(
+                ["model", *objs],
+                [[labels.get(k, k), *(_n(d.get(o), 2) for o in objs)] for k, d in results["per_object"].items()],
+            )
+        )
         if results.get("stiffness"):
             sobjs = sorted({o for d in results["stiffness"].values() for o in d["per_object"]})
             parts.append("\n## Stiffness estimation RMSE (N/m) per object (Section IV-B)\n")
-            parts.append(_table(["model", "all", "deformable", *sobjs],
-                                [[labels.get(k, k), _n(d["rmse"], 1), _n(d.get("rmse_deformable"), 1),
-                                  *(_n(d["per_object"].get(o), 1) for o in sobjs)] for k, d in results["stiffness"].items()]))
+            parts.append(
+                _table(
+                    ["model", "all", "deformable", *sobjs],
+                    [
+                        [
+                            labels.get(k, k),
+                            _n(d["rmse"], 1),
+                            _n(d.get("rmse_deformable"), 1),
+                            *(_n(d["per_object"].get(o), 1) for o in sobjs),
+                        ]
+                        for k, d in results["stiffness"].items()
+                    ],
+                )
+            )
             parts.append("\nMean absolute stiffness error, % of the object's stiffness (the paper: within 7.1 %)\n")
-            parts.append(_table(["model", *sobjs], [[labels.get(k, k), *(_n(d.get("mape_per_object", {}).get(o), 1) for o in sobjs)]
-                                                    for k, d in results["stiffness"].items()]))
+            parts.append(
+                _table(
+                    ["model", *sobjs],
+                    [
+                        [labels.get(k, k), *(_n(d.get("mape_per_object", {}).get(o), 1) for o in sobjs)]
+                        for k, d in results["stiffness"].items()
+                    ],
+                )
+            )
         if results.get("repeat"):
             parts.append("\n## Repeatability: re-assembled system (Table V)\n")
-            parts.append(_table(["model", "RMSE (N)", "MAE (N)", "MAPE (%)"],
-                                [[labels.get(k, k), _n(v["rmse"]), _n(v["mae"]), _n(v["mape"], 1)] for k, v in results["repeat"].items()]))
+            parts.append(
+                _table(
+                    ["model", "RMSE (N)", "MAE (N)", "MAPE (%)"],
+                    [
+                        [labels.get(k, k), _n(v["rmse"]), _n(v["mae"]), _n(v["mape"], 1)]
+                        for k, v in results["repeat"].items()
+                    ],
+                )
+            )
         if results.get("daily"):
             dobjs = sorted({o for d in results["daily"].values() for o in d})
             parts.append("\n## Untrained daily objects, RMSE (N) (Section IV-E)\n")
-            parts.append(_table(["model", *dobjs], [[labels.get(k, k), *(_n(d.get(o)) for o in dobjs)] for k, d in results["daily"].items()]))
+            parts.append(
+                _table(
+                    ["model", *dobjs],
+                    [[labels.get(k, k), *(_n(d.get(o)) for o in dobjs)] for k, d in results["daily"].items()],
+                )
+            )
         if results.get("t_study"):
             parts.append("\n## Sequence length T (Section IV-C), SATA-LSTM\n")
-            parts.append(_table(["T", "RMSE (N)", "MAE (N)", "time per estimate (ms, this CPU)", "epochs"],
-                                [[t, _n(v["rmse"]), _n(v["mae"]), _n(1e3 * v["time_per_estimate_s"], 3), str(v["epochs"])]
-                                 for t, v in results["t_study"].items()]))
+            parts.append(
+                _table(
+                    ["T", "RMSE (N)", "MAE (N)", "time per estimate (ms, this CPU)", "epochs"],
+                    [
+                        [t, _n(v["rmse"]), _n(v["mae"]), _n(1e3 * v["time_per_estimate_s"], 3), str(v["epochs"])]
+                        for t, v in results["t_study"].items()
+                    ],
+                )
+            )
     if paper == "bt":
         sizes = sorted({o for d in results["per_size"].values() for o in d})
         parts.append("\n## RMSE (N) per object size (Fig. 6(a))\n")
-        parts.append(_table(["model", *sizes], [[labels.get(k, k), *(_n(d.get(o), 2) for o in sizes)] for k, d in results["per_size"].items()]))
-        for key, title, fmt in (("per_angle_range", "RMSE (N) per flexion sheath bending range at t = T, degrees (Fig. 6(b))", "{:g}"),
-                                ("per_force_range", "RMSE (N) per true force range, N (Fig. 6(c))", "{:g}")):
+        parts.append(
+            _table(
+                ["model", *sizes],
+                [[labels.get(k, k), *(_n(d.get(o), 2) for o in sizes)] for k, d in results["per_size"].items()],
+            )
+        )
+        for key, title, fmt in (
+            ("per_angle_range", "RMSE (N) per flexion sheath bending range at t = T, degrees (Fig. 6(b))", "{:g}"),
+            ("per_force_range", "RMSE (N) per true force range, N (Fig. 6(c))", "{:g}"),
+        ):
             bins = next((b for b in results[key].values() if b), [])
             cols = [f"[{fmt.format(b['lo'] or 0)}, {'inf' if b['hi'] is None else fmt.format(b['hi'])})" for b in bins]
-            keep = [i for i in range(len(bins)) if any(results[key][k][i]["n"] for k in results[key] if results[key][k])]
+            keep = [
+                i for i in range(len(bins)) if any(results[key][k][i]["n"] for k in results[key] if results[key][k])
+            ]
             parts.append(f"\n## {title}\n")
-            parts.append(_table(["model", *(cols[i] for i in keep)],
-                                [[labels.get(k, k), *(_n(b[i]["rmse"], 2) for i in keep)] for k, b in results[key].items() if b]))
+            parts.append(
+                _table(
+                    ["model", *(cols[i] for i in keep)],
+                    [[labels.get(k, k), *(_n(b[i]["rmse"], 2) for i in keep)] for k, b in results[key].items() if b],
+                )
+            )
             parts.append("windows per bin: " + ", ".join(f"{cols[i]} {bins[i]['n']}" for i in keep) + "\n")
         bc = {k: v for k, v in results["bending_change"].items() if v}
         if bc:
@@ -460,36 +582,66 @@ def tables_markdown(results: dict) -> str:
             parts.append(f"\n## {k0} windows with the smallest / largest cumulative bending change (Section IV-E)\n")
             if results.get("bending_change_note"):
                 parts.append(results["bending_change_note"] + "\n\n")
-            parts.append(_table(["model", "RMSE smallest (N)", "RMSE largest (N)"],
-                                [[labels.get(k, k), _n(v["smallest"]), _n(v["largest"])] for k, v in bc.items()]))
+            parts.append(
+                _table(
+                    ["model", "RMSE smallest (N)", "RMSE largest (N)"],
+                    [[labels.get(k, k), _n(v["smallest"]), _n(v["largest"])] for k, v in bc.items()],
+                )
+            )
         if results.get("dynamic"):
             parts.append("\n## Continuously changing bending (dynamic split, Section IV-E)\n")
-            parts.append(_table(["model", "RMSE (N)", "MAE (N)", "MAPE (%)"],
-                                [[labels.get(k, k), _n(v["rmse"]), _n(v["mae"]), _n(v["mape"], 1)] for k, v in results["dynamic"].items()]))
+            parts.append(
+                _table(
+                    ["model", "RMSE (N)", "MAE (N)", "MAPE (%)"],
+                    [
+                        [labels.get(k, k), _n(v["rmse"]), _n(v["mae"]), _n(v["mape"], 1)]
+                        for k, v in results["dynamic"].items()
+                    ],
+                )
+            )
         if results.get("repeat"):
             parts.append("\n## Repeatability (Table II)\n")
-            parts.append(_table(["model", "MAE (N)", "STDV (N)", "RMSE (N)"],
-                                [[labels.get(k, k), _n(v["mae"]), _n(v.get("std")), _n(v["rmse"])] for k, v in results["repeat"].items()]))
+            parts.append(
+                _table(
+                    ["model", "MAE (N)", "STDV (N)", "RMSE (N)"],
+                    [
+                        [labels.get(k, k), _n(v["mae"]), _n(v.get("std")), _n(v["rmse"])]
+                        for k, v in results["repeat"].items()
+                    ],
+                )
+            )
     if paper == "sgpn":
         parts.append("## SGPN position estimation, test split (all 78 channels)\n")
-        parts.append(_table(["model", f"RMSE ({unit})", f"MAE ({unit})"], [[labels.get(k, k), _n(v["rmse"], 5), _n(v["mae"], 5)]
-                                                                             for k, v in models.items()]))
+        parts.append(
+            _table(
+                ["model", f"RMSE ({unit})", f"MAE ({unit})"],
+                [[labels.get(k, k), _n(v["rmse"], 5), _n(v["mae"], 5)] for k, v in models.items()],
+            )
+        )
         t2 = results.get("table2") or {}
         if t2:
             u = results.get("table2_unit") or ""
             fingers = list(t2)
             parts.append(f"\n## Fingertip position estimation (Table 2), {u}\n")
-            rows = [["Max error"] + [_n(t2[f]["max_error"], 2) for f in fingers],
-                    ["RMSE"] + [_n(t2[f]["rmse"], 2) for f in fingers],
-                    ["Euclidean distance"] + [_n(t2[f]["distance"], 2) for f in fingers],
-                    ["NRMSE (%)"] + [_n(t2[f]["nrmse"], 2) for f in fingers]]
+            rows = [
+                ["Max error"] + [_n(t2[f]["max_error"], 2) for f in fingers],
+                ["RMSE"] + [_n(t2[f]["rmse"], 2) for f in fingers],
+                ["Euclidean distance"] + [_n(t2[f]["distance"], 2) for f in fingers],
+                ["NRMSE (%)"] + [_n(t2[f]["nrmse"], 2) for f in fingers],
+            ]
             parts.append(_table(["test error", *(f.capitalize() for f in fingers)], rows))
     if results.get("orderings"):
         parts.append("\n## Orderings of the paper\n")
         margins = results.get("ordering_margins_pct", {})
-        parts.append(_table(["claim", "holds", "RMSE a vs b (%)"],
-                            [[k, "-" if v is None else ("yes" if v else "NO"), _n(margins.get(k), 1)]
-                             for k, v in results["orderings"].items()]))
+        parts.append(
+            _table(
+                ["claim", "holds", "RMSE a vs b (%)"],
+                [
+                    [k, "-" if v is None else ("yes" if v else "NO"), _n(margins.get(k), 1)]
+                    for k, v in results["orderings"].items()
+                ],
+            )
+        )
     w = results.get("wall_time_s", {})
     parts.append("\n## Wall time (s)\n")
     parts.append(_table(["stage", "s"], [[k, _n(v, 1)] for k, v in w.items()]))
@@ -515,7 +667,11 @@ def figures(paper: str, results: dict, evals: dict, ds: Dataset, runs: dict, out
     test_ids = ds.trial_indices("test")
     if paper in ("sata", "bt"):
         # estimation traces: one test trial per object for up to 4 objects (SATA Fig. 5, BT Fig. 5)
-        trace_models = [k for k in (("lstm", "lstm_stiffness", "sata_lstm") if paper == "sata" else ("lstm", "lstm_boa", "bt_lstm")) if k in runs]
+        trace_models = [
+            k
+            for k in (("lstm", "lstm_stiffness", "sata_lstm") if paper == "sata" else ("lstm", "lstm_boa", "bt_lstm"))
+            if k in runs
+        ]
         if not trace_models:
             trace_models = list(runs)[:3]
         objs = []
@@ -570,8 +726,10 @@ def figures(paper: str, results: dict, evals: dict, ds: Dataset, runs: dict, out
             save(fig, "fig_hysteresis.png")
     if paper == "bt":
         fig, axes = plt.subplots(1, 2, figsize=(10, 3.2))
-        for ax, key, xl in ((axes[0], "per_angle_range", "bending angle at t = T (deg, bin start)"),
-                            (axes[1], "per_force_range", "true force (N, bin start)")):
+        for ax, key, xl in (
+            (axes[0], "per_angle_range", "bending angle at t = T (deg, bin start)"),
+            (axes[1], "per_force_range", "true force (N, bin start)"),
+        ):
             for k, bins in results[key].items():
                 if bins:
                     xs = [b["lo"] or 0 for b in bins if b["n"]]

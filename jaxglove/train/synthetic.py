@@ -45,7 +45,11 @@ def synthetic_dataset(
     num_features = len(names)
     for o in range(n_objects):
         k = 1.0 + o
-        for split, n in (("train", trials_per_object), ("test", test_per_object), *((s, test_per_object) for s in extra_splits)):
+        for split, n in (
+            ("train", trials_per_object),
+            ("test", test_per_object),
+            *((s, test_per_object) for s in extra_splits),
+        ):
             for _ in range(n):
                 w = rng.normal(size=(length + 8, num_features)).astype(np.float64)
                 x = np.cumsum(w, axis=0) * 0.3
@@ -77,5 +81,8 @@ def synthetic_dataset(
         time=time,
         offsets=offsets,
         trials=tuple(trials),
-        meta={"objects": {f"O{o + 1}": {"stiffness": 500.0 * (1 + o)} for o in range(n_objects)}, "source": "synthetic"},
+        meta={
+            "objects": {f"O{o + 1}": {"stiffness": 500.0 * (1 + o)} for o in range(n_objects)},
+            "source": "synthetic",
+        },
     )

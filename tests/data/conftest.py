@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-from jaxglove.data import Dataset, Trial
-from jaxglove.data import protocols
+from jaxglove.data import Dataset, Trial, protocols
 
 
 def hand_built(protocol: str = "sata", lengths=(45, 50, 41), seed: int = 0) -> Dataset:
@@ -63,7 +62,6 @@ def sata_real(tmp_path_factory):
     per session through the CLI and loaded back from disk (16 trials; the MJX compile dominates)."""
     from jaxglove.cli import main
     from jaxglove.data import load
-
     from jaxglove.data.protocols import sata
 
     out = tmp_path_factory.mktemp("sata_real") / "ds"

@@ -2,7 +2,6 @@
 
 import csv
 import io
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -217,11 +216,15 @@ def test_bad_column_map_and_missing_file(sata_small, tmp_path, capsys):
     g = tmp_path / "g.csv"
     g.write_text(text)
     capsys.readouterr()
-    assert main(["data", "import", str(g), "--protocol", "sata", "--out", str(tmp_path / "o"), "--columns", str(m)]) == 2
+    assert (
+        main(["data", "import", str(g), "--protocol", "sata", "--out", str(tmp_path / "o"), "--columns", str(m)]) == 2
+    )
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "'flex_tensions'" in err and "mapped from 'flex'" in err and str(g) in err
     m.write_text("[columns\n")
-    assert main(["data", "import", str(f), "--protocol", "sata", "--out", str(tmp_path / "o"), "--columns", str(m)]) == 2
+    assert (
+        main(["data", "import", str(f), "--protocol", "sata", "--out", str(tmp_path / "o"), "--columns", str(m)]) == 2
+    )
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and str(m) in err and "TOML" in err
     assert main(["data", "import", str(tmp_path / "nope.csv"), "--protocol", "sata", "--out", str(tmp_path / "o")]) == 2

@@ -33,7 +33,7 @@ def test_full_mode_profiles_match_the_paper():
     n = {s: sum(c.shape[0] for t, c, _ in profiles if t == s) for s in ("train", "test")}
     assert abs(n["train"] - 2950) <= 30 and abs(n["test"] - 400) <= 10, n
     peaks = []
-    for split, cmd, meta in profiles:
+    for _split, cmd, _meta in profiles:
         assert cmd.shape[1] == 5 and cmd.shape[0] <= sgpn.PAD_SAMPLES
         assert cmd.min() >= 0.0 and cmd.max() <= sgpn.PRESSURE_MAX + 1e-6
         assert np.all(cmd[:10] == 0.0) and np.all(cmd[-10:] == 0.0), "rest before and after each grasp"

@@ -19,7 +19,7 @@ from jaxglove.data.protocols import _tendon, bt, sata
 from jaxglove.errors import JaxgloveError
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _fake_batched(variant, rate_hz):
     def one(p, cmd, th, key):
         z = jax.random.normal(key, (cmd.shape[0],))
@@ -68,10 +68,25 @@ def test_registry_is_lazy_and_complete():
     assert protocols.default_window("bt") == 40
     with pytest.raises(JaxgloveError, match="unknown protocol 'xyz'"):
         protocols.get_protocol("xyz")
-    assert sata.INPUTS == ("ext_tension_middle", "ext_tension_index", "flex_tension", "encoder", "current",
-                           "d_encoder", "d_current")
-    assert bt.INPUTS == ("grasp_state", "moving_state", "cmd_position", "position", "flex_tension",
-                         "ext_tension", "flex_bending", "ext_bending")
+    assert sata.INPUTS == (
+        "ext_tension_middle",
+        "ext_tension_index",
+        "flex_tension",
+        "encoder",
+        "current",
+        "d_encoder",
+        "d_current",
+    )
+    assert bt.INPUTS == (
+        "grasp_state",
+        "moving_state",
+        "cmd_position",
+        "position",
+        "flex_tension",
+        "ext_tension",
+        "flex_bending",
+        "ext_bending",
+    )
 
 
 def test_sata_full_protocol_counts_and_metadata(fake_plant):
@@ -107,7 +122,10 @@ def test_sata_full_protocol_counts_and_metadata(fake_plant):
     spans = np.array([t.meta["span"] for t in ds.trials])
     assert abs(spans.mean() - 0.05) < 0.5e-3 and 0.6 * sata.PLACEMENT_STD < spans.std() < 1.4 * sata.PLACEMENT_STD
     hands = np.array([t.meta["hand_stiffness"] for t in ds.trials]) / ds.meta["plant"]["hand_stiffness"]
-    assert abs(hands.mean() - 1.0) < 0.03 and 0.6 * sata.HAND_STIFFNESS_REL_STD < hands.std() < 1.4 * sata.HAND_STIFFNESS_REL_STD
+    assert (
+        abs(hands.mean() - 1.0) < 0.03
+        and 0.6 * sata.HAND_STIFFNESS_REL_STD < hands.std() < 1.4 * sata.HAND_STIFFNESS_REL_STD
+    )
     assert hands.min() >= 0.5 and hands.max() <= 1.5
     assert not any(ds.trials[i].meta["rigid"] for i in ds.trial_indices(objects=["O3"]))
     assert ds.meta["objects"]["O2"]["stiffness_mean"] == 683.0
@@ -139,8 +157,12 @@ def test_sata_repeat_split_is_a_reassembled_system(fake_plant):
 
 
 def test_sata_quick_objects_and_overrides(fake_plant):
-    ds = sata.simulate(seed=1, quick=True, objects=["O5", "O2", "letter_cup"],
-                       plant_overrides={"mu": 0.2, "tendon_stiffness": 3000.0, "object_damping": 7.0})
+    ds = sata.simulate(
+        seed=1,
+        quick=True,
+        objects=["O5", "O2", "letter_cup"],
+        plant_overrides={"mu": 0.2, "tendon_stiffness": 3000.0, "object_damping": 7.0},
+    )
     assert {t.object for t in ds.trials} == {"O2", "O5", "letter_cup"}
     c = _count(ds)
     assert (c[("train", "O2")], c[("test", "O2")], c[("repeat", "O5")], c[("daily", "letter_cup")]) == (10, 3, 3, 3)
@@ -151,8 +173,12 @@ def test_sata_quick_objects_and_overrides(fake_plant):
     assert ds.meta["plant"]["mu"] == pytest.approx(0.2) and ds.meta["plant"]["object_damping"] == 7.0
     assert ds.meta["plant_overrides"] == {"mu": 0.2, "tendon_stiffness": 3000.0, "object_damping": 7.0}
     # Keys depend on (seed, split, object, index) only: the O2 trials do not change with the selection.
-    ds2 = sata.simulate(seed=1, quick=True, objects=["O2"],
-                        plant_overrides={"mu": 0.2, "tendon_stiffness": 3000.0, "object_damping": 7.0})
+    ds2 = sata.simulate(
+        seed=1,
+        quick=True,
+        objects=["O2"],
+        plant_overrides={"mu": 0.2, "tendon_stiffness": 3000.0, "object_damping": 7.0},
+    )
     a = ds.select(ds.trial_indices("train", ["O2"]))
     b = ds2.select(ds2.trial_indices("train", ["O2"]))
     np.testing.assert_array_equal(a.y, b.y)
@@ -232,8 +258,21 @@ def test_cli_same_seed_same_bytes(fake_plant, tmp_path, capsys):
     runs = {}
     for name, seed in (("a", 4), ("b", 4), ("c", 5)):
         out = tmp_path / name
-        argv = ["simulate", "sata", "--quick", "--objects", "O1,O7", "--seed", str(seed), "--out", str(out),
-                "--set", "plant.mu=0.2", "--set", "plant.object_damping=9"]
+        argv = [
+            "simulate",
+            "sata",
+            "--quick",
+            "--objects",
+            "O1,O7",
+            "--seed",
+            str(seed),
+            "--out",
+            str(out),
+            "--set",
+            "plant.mu=0.2",
+            "--set",
+            "plant.object_damping=9",
+        ]
         assert main(argv) == 0
         runs[name] = {f: (out / f).read_bytes() for f in ("dataset.json", "arrays.npz")}
     assert runs["a"] == runs["b"]

@@ -52,7 +52,9 @@ def test_sata_signals_span_the_papers_ranges(sata_real):
     # hold tension carries the object; on the rigid PLA it approaches the stall tension.
     limit = ds.meta["plant"]["current_limit"]
     assert _peaks(ds, "current", "train", ["O1"]).max() < 0.85 * limit
-    assert _peaks(ds, "flex_tension", "train", ["O7"]).mean() > _peaks(ds, "flex_tension", "train", ["O1"]).mean() + 10.0
+    assert (
+        _peaks(ds, "flex_tension", "train", ["O7"]).mean() > _peaks(ds, "flex_tension", "train", ["O1"]).mean() + 10.0
+    )
     # Forces rest near zero before the grasp, and tensions rise during it.
     for i in ds.trial_indices("test"):
         s = ds.trial_slice(i)

@@ -7,10 +7,18 @@ from jaxglove.nn import get_model
 
 SMALL = {  # one layer except lstm and bt_lstm; stacking is covered by test_nn_cells and test_nn_grads
     "lstm": dict(num_features=3, window=6, hidden_size=8, num_layers=2),
-    "lstm_stiffness": dict(num_features=3, window=6, hidden_size=8, num_layers=1, stiffness_hidden_size=4,
-                           stiffness_num_layers=1),
-    "sata_lstm": dict(num_features=3, window=6, hidden_size=8, num_layers=1, stiffness_hidden_size=4,
-                      stiffness_num_layers=1, query_size=3),
+    "lstm_stiffness": dict(
+        num_features=3, window=6, hidden_size=8, num_layers=1, stiffness_hidden_size=4, stiffness_num_layers=1
+    ),
+    "sata_lstm": dict(
+        num_features=3,
+        window=6,
+        hidden_size=8,
+        num_layers=1,
+        stiffness_hidden_size=4,
+        stiffness_num_layers=1,
+        query_size=3,
+    ),
     "fc": dict(num_features=3, window=6, hidden_sizes=(8, 4)),
     "lr": dict(num_features=3, window=6),
     "rf": dict(num_features=3, window=6, n_estimators=5),

@@ -36,9 +36,13 @@ def np_lstm_layer(w_ih, w_hh, b_ih, b_hh, xs, bts=None):
     for t in range(xs.shape[0]):
         h_new, c_new = np.zeros(H), np.zeros(H)
         for j in range(H):
-            z = [sum(w_ih[g * H + j, k] * xs[t, k] for k in range(xs.shape[1]))
-                 + sum(w_hh[g * H + j, k] * h[k] for k in range(H)) + b_ih[g * H + j] + b_hh[g * H + j]
-                 for g in range(4)]
+            z = [
+                sum(w_ih[g * H + j, k] * xs[t, k] for k in range(xs.shape[1]))
+                + sum(w_hh[g * H + j, k] * h[k] for k in range(H))
+                + b_ih[g * H + j]
+                + b_hh[g * H + j]
+                for g in range(4)
+            ]
             i, f, gg, o = sig(z[0]), sig(z[1]), np.tanh(z[2]), sig(z[3])
             c_new[j] = f * c[j] + i * gg
             h_new[j] = o * np.tanh(c_new[j])
@@ -119,8 +123,7 @@ def test_lstm_model_matches_numpy(xs):
 
 @pytest.fixture(scope="module")
 def bt_setup():
-    model = get_model("bt_lstm", num_features=3, hidden_size=5, num_layers=2, window=6, bending_index=1,
-                      rho_init=1.7)
+    model = get_model("bt_lstm", num_features=3, hidden_size=5, num_layers=2, window=6, bending_index=1, rho_init=1.7)
     p = model.init(jax.random.key(4))
     x = np.random.default_rng(5).normal(size=(6, 3)).astype(np.float32)
     x[:, 1] = np.array([0.0, 0.8, 0.3, 0.3, -0.9, 0.4])  # rising, falling and flat bending
@@ -192,8 +195,16 @@ def test_attention_matches_numpy_and_alpha_in_unit_interval():
 
 
 def test_sata_force_path_matches_numpy():
-    model = get_model("sata_lstm", num_features=3, hidden_size=4, num_layers=2, stiffness_hidden_size=3,
-                      stiffness_num_layers=2, window=5, query_size=3)
+    model = get_model(
+        "sata_lstm",
+        num_features=3,
+        hidden_size=4,
+        num_layers=2,
+        stiffness_hidden_size=3,
+        stiffness_num_layers=2,
+        window=5,
+        query_size=3,
+    )
     p = model.init(jax.random.key(8))
     x = np.random.default_rng(9).normal(size=(5, 3)).astype(np.float32)
     s = np_lstm_regressor(p.stiffness, x)
@@ -220,8 +231,10 @@ def test_lstm_stiffness_matches_numpy():
 
 
 def test_fc_and_sgpn_match_numpy():
-    for name, kw, shape in (("fc", dict(window=4, num_features=3, hidden_sizes=(6, 5)), (4, 3)),
-                            ("sgpn", dict(hidden_size=7, num_layers=3), (1, 5))):
+    for name, kw, shape in (
+        ("fc", dict(window=4, num_features=3, hidden_sizes=(6, 5)), (4, 3)),
+        ("sgpn", dict(hidden_size=7, num_layers=3), (1, 5)),
+    ):
         model = get_model(name, **kw)
         p = model.init(jax.random.key(12))
         x = np.random.default_rng(13).normal(size=shape).astype(np.float32)

@@ -10,8 +10,16 @@ from jaxglove.nn import build_model
 NAMES = ("sata_lstm", "lstm", "lstm_stiffness", "fc", "lr", "rf", "bt_lstm", "lstm_boa", "lstm_bt", "sgpn")
 TOP = {"protocol", "epochs", "batch_size", "learning_rate", "weight_decay", "seed", "inputs", "val_weights", "model"}
 EPOCHS = {"sata": 500, "bt": 2000, "sgpn": 100}
-BT_INPUTS = ("grasp_state", "moving_state", "cmd_position", "position", "flex_tension", "ext_tension",
-             "flex_bending", "ext_bending")
+BT_INPUTS = (
+    "grasp_state",
+    "moving_state",
+    "cmd_position",
+    "position",
+    "flex_tension",
+    "ext_tension",
+    "flex_bending",
+    "ext_bending",
+)
 
 
 @pytest.mark.parametrize("name", NAMES)

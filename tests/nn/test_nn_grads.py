@@ -11,10 +11,18 @@ from jaxglove.nn import bending_term, get_model
 
 TINY = {
     "lstm": dict(num_features=2, window=4, hidden_size=3, num_layers=2),
-    "lstm_stiffness": dict(num_features=2, window=4, hidden_size=3, num_layers=1, stiffness_hidden_size=2,
-                           stiffness_num_layers=1),
-    "sata_lstm": dict(num_features=2, window=4, hidden_size=3, num_layers=2, stiffness_hidden_size=2,
-                      stiffness_num_layers=1, query_size=2),
+    "lstm_stiffness": dict(
+        num_features=2, window=4, hidden_size=3, num_layers=1, stiffness_hidden_size=2, stiffness_num_layers=1
+    ),
+    "sata_lstm": dict(
+        num_features=2,
+        window=4,
+        hidden_size=3,
+        num_layers=2,
+        stiffness_hidden_size=2,
+        stiffness_num_layers=1,
+        query_size=2,
+    ),
     "fc": dict(num_features=2, window=4, hidden_sizes=(3, 3)),
     "bt_lstm": dict(num_features=2, window=4, hidden_size=3, num_layers=2, bending_index=1, rho_init=1.5),
     "lstm_boa": dict(num_features=2, window=4, hidden_size=3, num_layers=1),

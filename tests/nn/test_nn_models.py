@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from nn_helpers import SMALL, make_data
 
 from jaxglove.config import ConfigError, from_dict
 from jaxglove.errors import JaxgloveError
@@ -18,8 +19,6 @@ from jaxglove.nn import (
     model_config_class,
     num_params,
 )
-
-from nn_helpers import SMALL, make_data
 
 JAX_MODELS = [n for n in MODELS if n != "rf"]
 TOL = dict(rtol=1e-5, atol=1e-6)
@@ -160,12 +159,18 @@ def test_paper_defaults_and_parameter_counts():
     assert (boa.num_features, boa.window, boa.hidden_size, boa.num_layers) == (8, 40, 128, 3)
     bt = get_model("bt_lstm")
     assert (bt.config.num_features, bt.config.hidden_size, bt.config.num_layers, bt.config.bending_index) == (
-        8, 128, 3, 6)
+        8,
+        128,
+        3,
+        6,
+    )
     assert num_params(jax.eval_shape(bt.init, jax.random.key(0))) == lstm_count(8, 128, 3) + 129 + 3
     base = get_model("lstm", num_layers=3, hidden_size=128, num_features=6)
     assert num_params(jax.eval_shape(base.init, jax.random.key(0))) == lstm_count(6, 128, 3) + 129
     sg = get_model("sgpn")
-    assert num_params(jax.eval_shape(sg.init, jax.random.key(0))) == 5 * 128 + 128 + 5 * (128 * 128 + 128) + 128 * 78 + 78
+    assert (
+        num_params(jax.eval_shape(sg.init, jax.random.key(0))) == 5 * 128 + 128 + 5 * (128 * 128 + 128) + 128 * 78 + 78
+    )
     sata = get_model("sata_lstm")
     assert sata.config.query_size == 10
     want = (lstm_count(7, 100, 2) + 101) + (4 * 100 * (8 + 100) + 800 + 4 * 100 * (101 + 100) + 800)

@@ -7,7 +7,7 @@ import pytest
 
 from jaxglove.config import ConfigError
 from jaxglove.nn import build_model, get_model, lstm_layer, stacked_lstm, stacked_lstm_init, wavefront_lstm
-from jaxglove.nn.lstm import _recurrence, wavefront_system, append_constant
+from jaxglove.nn.lstm import _recurrence, append_constant, wavefront_system
 
 T, F, H = 5, 2, 3
 
@@ -31,7 +31,9 @@ def test_every_layer_equals_layer_by_layer(num_layers, with_extra):
             params = stacked_lstm_init(jax.random.key(num_layers), F, H, num_layers, extra=e)
             xs = jnp.asarray(rng.normal(size=(T, F)), params[0].w_hh.dtype)
             extra = jnp.asarray(rng.normal(size=(e,)), xs.dtype) if with_extra else None
-            got, want = jax.jit(lambda: (wavefront_lstm(params, xs, extra, unroll), layer_by_layer(params, xs, extra)))()
+            got, want = jax.jit(
+                lambda: (wavefront_lstm(params, xs, extra, unroll), layer_by_layer(params, xs, extra))
+            )()
             assert got.shape == (num_layers, T, H) and got.dtype == xs.dtype
             np.testing.assert_allclose(got, want, rtol=tol, atol=tol, err_msg=f"x64={x64}")
 
@@ -95,8 +97,9 @@ MODELS = {  # the stacks of 1, 2, 3 layers with and without the extra input: tes
 def test_models_forward_and_grad_float64(name):
     """The models under vmap: outputs and gradients with respect to all parameters and the inputs."""
     with jax.enable_x64(True):
-        layers, wave = (get_model(name, **SMALL, **MODELS[name], schedule=s, unroll=u)
-                        for s, u in (("layers", 1), ("wavefront", 3)))
+        layers, wave = (
+            get_model(name, **SMALL, **MODELS[name], schedule=s, unroll=u) for s, u in (("layers", 1), ("wavefront", 3))
+        )
         params = layers.init(jax.random.key(0))
         rng = np.random.default_rng(0)
         x = jnp.asarray(rng.normal(size=(2, T, F)))
@@ -106,8 +109,9 @@ def test_models_forward_and_grad_float64(name):
             batched = jax.vmap(model.predict, (None, 0))
             return jax.value_and_grad(lambda p, x: jnp.vdot(batched(p, x), w), argnums=(0, 1))(params, x)
 
-        for a, b in zip(jax.tree.leaves(jax.jit(lambda: run(wave))()), jax.tree.leaves(jax.jit(lambda: run(layers))()),
-                        strict=True):
+        for a, b in zip(
+            jax.tree.leaves(jax.jit(lambda: run(wave))()), jax.tree.leaves(jax.jit(lambda: run(layers))()), strict=True
+        ):
             np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
 
 

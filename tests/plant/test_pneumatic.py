@@ -65,8 +65,14 @@ def test_overrides_unknown_name_raises():
 
 def test_shapes_and_dtypes(stairs):
     _, out = stairs
-    shapes = {"pressure": (S, 5), "pressure_true": (S, 5), "positions": (S, 78), "positions_clean": (S, 78),
-              "qpos": (S, 15), "gravity": (S, 3)}
+    shapes = {
+        "pressure": (S, 5),
+        "pressure_true": (S, 5),
+        "positions": (S, 78),
+        "positions_clean": (S, 78),
+        "qpos": (S, 15),
+        "gravity": (S, 3),
+    }
     assert {k: v.shape for k, v in out.items()} == shapes
     for k, v in out.items():
         assert v.dtype == np.float32, k
@@ -133,8 +139,11 @@ def test_leap_layout(stairs, mj_model):
     mujoco.mj_kinematics(mj_model, d)
     for f in pn.FINGERS:
         for p in pn.POINTS:
-            name = "thumb_proximal_base" if (f, p) == ("thumb", "metacarpal") else (
-                f"{f}_tip" if p == "tip" else f"{f}_{p}_base")
+            name = (
+                "thumb_proximal_base"
+                if (f, p) == ("thumb", "metacarpal")
+                else (f"{f}_tip" if p == "tip" else f"{f}_{p}_base")
+            )
             col = pn.POSITION_NAMES.index(f"{f}_{p}_x")
             np.testing.assert_allclose(
                 out["positions_clean"][k, col : col + 3], d.site(name).xpos, atol=2e-6, err_msg=name

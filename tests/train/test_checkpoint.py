@@ -12,9 +12,7 @@ import numpy as np
 import pytest
 
 from jaxglove.cli import main
-from jaxglove.data import save
 from jaxglove.train import TrainingDiverged, load_run, train
-from jaxglove.train.synthetic import synthetic_dataset
 
 
 def _steps(run_dir: Path) -> list[int]:
@@ -42,8 +40,21 @@ def test_sigkill_then_resume_equals_uninterrupted_run(tmp_path, tiny_toml, tiny_
     ds, data = tiny_ds, tiny_ds_dir
     epochs = 10
     run_dir = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "jaxglove", "train", "--config", str(tiny_toml), "--data", str(data),
-           "--out", str(run_dir), "--set", f"epochs={epochs}", "--quiet"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "jaxglove",
+        "train",
+        "--config",
+        str(tiny_toml),
+        "--data",
+        str(data),
+        "--out",
+        str(run_dir),
+        "--set",
+        f"epochs={epochs}",
+        "--quiet",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=os.environ.copy())
     try:
         deadline = time.time() + 100
@@ -78,8 +89,22 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path, tiny_run, tiny_
     src, res = tiny_run
     run_dir = tmp_path / "run"
     shutil.copytree(src, run_dir)
-    err = _one_line_error(capsys, ["train", "--data", str(tiny_ds_dir), "--out", str(run_dir), "--resume",
-                                   "--set", "epochs=6", "--set", "learning_rate=1e30", "--quiet"])
+    err = _one_line_error(
+        capsys,
+        [
+            "train",
+            "--data",
+            str(tiny_ds_dir),
+            "--out",
+            str(run_dir),
+            "--resume",
+            "--set",
+            "epochs=6",
+            "--set",
+            "learning_rate=1e30",
+            "--quiet",
+        ],
+    )
     assert "diverged at epoch 3" in err and "epoch 2" in err
     assert max(_steps(run_dir)) == 2
     _assert_same_params(load_run(run_dir, which="latest").params, res.params)
@@ -138,9 +163,24 @@ def test_corrupt_and_foreign_checkpoints_are_one_line_errors(tmp_path, tiny_run,
     _one_line_error(capsys, ev(wrong))
 
     # resuming a run with another model's config
-    err = _one_line_error(capsys, ["train", "--config", str(tiny_toml), "--data", str(tiny_ds_dir), "--out", str(src),
-                                   "--resume", "--set", "model.hidden_size=5", "--quiet"])
+    err = _one_line_error(
+        capsys,
+        [
+            "train",
+            "--config",
+            str(tiny_toml),
+            "--data",
+            str(tiny_ds_dir),
+            "--out",
+            str(src),
+            "--resume",
+            "--set",
+            "model.hidden_size=5",
+            "--quiet",
+        ],
+    )
     assert "model.hidden_size" in err
     # and writing over an existing run without --resume
-    assert "--resume" in _one_line_error(capsys, ["train", "--config", str(tiny_toml), "--data", str(tiny_ds_dir),
-                                                  "--out", str(src), "--quiet"])
+    assert "--resume" in _one_line_error(
+        capsys, ["train", "--config", str(tiny_toml), "--data", str(tiny_ds_dir), "--out", str(src), "--quiet"]
+    )

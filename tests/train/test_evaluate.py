@@ -82,10 +82,25 @@ def test_evaluate_json_cli(tiny_run, tiny_ds_dir, capsys):
 
 
 def test_fitted_model_with_bending_channel(tmp_path):
-    names = ("grasp_state", "moving_state", "cmd_position", "position", "flex_tension", "ext_tension",
-             "flex_bending", "ext_bending")
-    ds = synthetic_dataset(n_objects=2, trials_per_object=4, test_per_object=2, length=50, input_names=names,
-                           with_stiffness=False, protocol="bt")
+    names = (
+        "grasp_state",
+        "moving_state",
+        "cmd_position",
+        "position",
+        "flex_tension",
+        "ext_tension",
+        "flex_bending",
+        "ext_bending",
+    )
+    ds = synthetic_dataset(
+        n_objects=2,
+        trials_per_object=4,
+        test_per_object=2,
+        length=50,
+        input_names=names,
+        with_stiffness=False,
+        protocol="bt",
+    )
     res = train(ds, model={"name": "lr", "window": 5, "num_features": 8}, epochs=1, run_dir=tmp_path / "lr")
     assert res.history[0]["fit_windows"] > 0
     ev = evaluate(tmp_path / "lr", ds, "test", extremes_k=10)

@@ -8,7 +8,6 @@ from jaxglove.train import loop
 from jaxglove.train.synthetic import synthetic_dataset
 
 
-
 def _torch_style_adam(params, grads_seq, lr, wd, b1=0.9, b2=0.999, eps=1e-8):
     """torch.optim.Adam(weight_decay=wd) written out by hand (L2 added to the gradient)."""
     p = params.astype(np.float64).copy()
@@ -79,7 +78,9 @@ def test_batch_larger_than_the_epoch_is_padded_and_masked(tiny_ds):
     x, y = jnp.asarray(tiny_ds.x), jnp.asarray(tiny_ds.y[:, :1])
     ends = jnp.asarray([7, 20, 33], jnp.int32)
     params = model.init(jax.random.key(0))
-    pred = jax.vmap(model.predict, in_axes=(None, 0))(params, jax.vmap(lambda e: jax.lax.dynamic_slice(x, (e - 7, 0), (8, 7)))(ends))
+    pred = jax.vmap(model.predict, in_axes=(None, 0))(
+        params, jax.vmap(lambda e: jax.lax.dynamic_slice(x, (e - 7, 0), (8, 7)))(ends)
+    )
     want = float(jnp.mean((pred - y[ends]) ** 2))
     _, state, loss = fn(params, tx.init(params), jax.random.key(1), x, y, ends)
     assert int(state[1].count) == 1

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -34,9 +34,7 @@ def select_objects(available: Sequence[str], requested: Sequence[str] | None, pr
         raise JaxgloveError(f"--objects: no {protocol} objects selected (known: {', '.join(available)})")
     for name in requested:
         if name not in available:
-            raise JaxgloveError(
-                f"--objects: unknown {protocol} object '{name}' (known: {', '.join(available)})"
-            )
+            raise JaxgloveError(f"--objects: unknown {protocol} object '{name}' (known: {', '.join(available)})")
     return [o for o in available if o in set(requested)]
 
 
@@ -60,17 +58,14 @@ def plant_params(variant: str, overrides: Mapping[str, float] | None, protected:
     for name, value in overrides.items():
         if name not in glove.PARAMS:
             raise JaxgloveError(
-                f"--set plant.{name}: unknown plant parameter '{name}' "
-                f"(known: {', '.join(sorted(glove.PARAMS))})"
+                f"--set plant.{name}: unknown plant parameter '{name}' (known: {', '.join(sorted(glove.PARAMS))})"
             )
         if name in protected:
             raise JaxgloveError(f"--set plant.{name}: set per trial by the {variant} protocol ({protected[name]})")
         unit, (lo, hi), desc = glove.PARAMS[name]
         v = float(value)
         if not (math.isfinite(v) and lo <= v <= hi):
-            raise JaxgloveError(
-                f"--set plant.{name}={value:g}: out of bounds [{lo:g}, {hi:g}] {unit} ({desc})"
-            )
+            raise JaxgloveError(f"--set plant.{name}={value:g}: out of bounds [{lo:g}, {hi:g}] {unit} ({desc})")
     return glove.default_params(variant, **{k: float(v) for k, v in overrides.items()})
 
 
@@ -84,13 +79,15 @@ def param_values(params) -> dict[str, float]:
 _DRAW_BLOCK = 128  # trials per draw call: one fixed shape, so the draws compile once
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _draw_fn():
     import jax
 
     def draw(seed, split_code, object_code, start):
         base = jax.random.fold_in(jax.random.fold_in(jax.random.key(seed), split_code), object_code)
-        keys = jax.vmap(lambda i: jax.random.fold_in(base, i))(start + jax.numpy.arange(_DRAW_BLOCK, dtype=jax.numpy.uint32))
+        keys = jax.vmap(lambda i: jax.random.fold_in(base, i))(
+            start + jax.numpy.arange(_DRAW_BLOCK, dtype=jax.numpy.uint32)
+        )
         normal = jax.vmap(lambda k: jax.random.normal(jax.random.fold_in(k, 7), (4,)))(keys)
         uniform = jax.vmap(lambda k: jax.random.uniform(jax.random.fold_in(k, 8), (8,)))(keys)
         return keys, normal, uniform
@@ -110,19 +107,20 @@ def trial_draws(seed: int, split: str, object_code: int, n: int):
       for the plant's sensor noise, and
       standard-normal and U(0, 1) draws for the protocol's own choices.
     """
+    import jax
     import jax.numpy as jnp
 
-    import jax
-
     fn = _draw_fn()
-    blocks = [fn(int(seed), SPLIT_CODES[split], int(object_code), jnp.uint32(s)) for s in range(0, max(n, 1), _DRAW_BLOCK)]
+    blocks = [
+        fn(int(seed), SPLIT_CODES[split], int(object_code), jnp.uint32(s)) for s in range(0, max(n, 1), _DRAW_BLOCK)
+    ]
     keys = np.concatenate([np.asarray(jax.random.key_data(b[0])) for b in blocks])[:n]
     normal = np.concatenate([np.asarray(b[1], np.float64) for b in blocks])[:n]
     uniform = np.concatenate([np.asarray(b[2], np.float64) for b in blocks])[:n]
     return keys, normal, uniform
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _batched_simulate(variant: str, rate_hz: float):
     import jax
 

@@ -172,8 +172,16 @@ def calibrate_end_points(params, names, progress: bool = False) -> dict[str, tup
     theta = np.full(commands.shape, CALIBRATION_THETA, np.float32)
     keys, _, _ = _tendon.trial_draws(0, "reassembly", 1, len(rows))
     out = _tendon.run_batched(
-        VARIANT, RATE_HZ, params, {"object_span": np.array([OBJECTS[o]["size"] for o, _ in rows])},
-        commands, theta, keys, ("force_true",), progress=progress, desc="bt calibration",
+        VARIANT,
+        RATE_HZ,
+        params,
+        {"object_span": np.array([OBJECTS[o]["size"] for o, _ in rows])},
+        commands,
+        theta,
+        keys,
+        ("force_true",),
+        progress=progress,
+        desc="bt calibration",
     )
     peaks = out["force_true"].max(axis=1)
     ranges = {}
@@ -214,7 +222,9 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
     t = np.arange(n_max) / RATE_HZ
 
     ranges = calibrate_end_points(base, names, progress=progress)
-    plan = [(split, o, COUNTS[split][1 if quick else 0]) for split in ("train", "test", "dynamic", "repeat") for o in names]
+    plan = [
+        (split, o, COUNTS[split][1 if quick else 0]) for split in ("train", "test", "dynamic", "repeat") for o in names
+    ]
     specs = []  # dicts, in dataset order
     for split, obj, n in plan:
         keys, z, u = _tendon.trial_draws(seed, split, list(OBJECTS).index(obj), n)
@@ -239,8 +249,17 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
             if split == "repeat":
                 meta["reassembled"] = True
             specs.append(
-                dict(split=split, obj=obj, key=keys[i], command=command, grasp=grasp, moving=moving,
-                     length=length, theta=np.stack([flex_th, ext_th], axis=1).astype(np.float32), meta=meta)
+                dict(
+                    split=split,
+                    obj=obj,
+                    key=keys[i],
+                    command=command,
+                    grasp=grasp,
+                    moving=moving,
+                    length=length,
+                    theta=np.stack([flex_th, ext_th], axis=1).astype(np.float32),
+                    meta=meta,
+                )
             )
 
     # One batched run: the reassembled system of ``repeat`` enters as per-trial parameter values.
@@ -270,8 +289,16 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
     for j, s in enumerate(specs):
         r, m = results[j], s["length"]
         x = np.stack(
-            [s["grasp"], s["moving"], s["command"][:, 0], r["position"], r["flex_tension"], r["ext_tension"],
-             r["flex_bending"], r["ext_bending"]],
+            [
+                s["grasp"],
+                s["moving"],
+                s["command"][:, 0],
+                r["position"],
+                r["flex_tension"],
+                r["ext_tension"],
+                r["flex_bending"],
+                r["ext_bending"],
+            ],
             axis=1,
         )[:m]
         y = r["force"][:m, None]
@@ -286,9 +313,18 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
         "plant": _tendon.param_values(base),
         "plant_overrides": {k: float(v) for k, v in (plant_overrides or {}).items()},
         "repeat_plant": repeat_changed,
-        "trial_timing_s": {"start_s": START_S, "ramp_s": list(RAMP_S), "hold_s": HOLD_S, "release_s": RELEASE_S, "rest_s": REST_S},
-        "command": {"end_point_range_m": {o: list(r) for o, r in ranges.items()}, "ext_ratio": EXT_RATIO,
-                    "force_range_n": list(FORCE_RANGE)},
+        "trial_timing_s": {
+            "start_s": START_S,
+            "ramp_s": list(RAMP_S),
+            "hold_s": HOLD_S,
+            "release_s": RELEASE_S,
+            "rest_s": REST_S,
+        },
+        "command": {
+            "end_point_range_m": {o: list(r) for o, r in ranges.items()},
+            "ext_ratio": EXT_RATIO,
+            "force_range_n": list(FORCE_RANGE),
+        },
         "protocol_notes": (
             "BT (Sec. III.B): 80 Hz; random end-point per trial (peak force about 5-16 N), random sheath "
             "relocation per trial (bending 0-360 deg); train/test 40/10 (quick 8/3) per size S1-S5; dynamic: "

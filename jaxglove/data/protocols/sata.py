@@ -88,16 +88,70 @@ RIGID_LABEL = 5.0e3
 #: Objects: SATA Table I (5 cm x 10 cm cylinders) and the daily objects of Sec. IV.E.
 #: stiffness mean / std in N/m; diameter in m (the object span between thumb guard and fingertips).
 OBJECTS = {
-    "O1": {"material": "Ecoflex-0030", "stiffness_mean": 567.0, "stiffness_std": 17.0, "rigid": False, "diameter": 0.05},
-    "O2": {"material": "Ecoflex-0050", "stiffness_mean": 683.0, "stiffness_std": 15.0, "rigid": False, "diameter": 0.05},
-    "O3": {"material": "Ecoflex-0030 : Dragonskin 10 = 1:1", "stiffness_mean": 950.0, "stiffness_std": 19.0, "rigid": False, "diameter": 0.05},
-    "O4": {"material": "Ecoflex-0030 : Dragonskin 10 = 1:3", "stiffness_mean": 1433.0, "stiffness_std": 33.0, "rigid": False, "diameter": 0.05},
-    "O5": {"material": "Ecoflex-0030 : Dragonskin 10 = 1:6", "stiffness_mean": 1733.0, "stiffness_std": 21.0, "rigid": False, "diameter": 0.05},
-    "O6": {"material": "Dragonskin 10", "stiffness_mean": 1967.0, "stiffness_std": 15.0, "rigid": False, "diameter": 0.05},
-    "O7": {"material": "3D-printed PLA", "stiffness_mean": RIGID_LABEL, "stiffness_std": 0.0, "rigid": True, "diameter": 0.05,
-           "contact_stiffness": RIGID_STIFFNESS},
-    "letter_cup": {"material": "paper letter cup", "stiffness_mean": 1215.0, "stiffness_std": 24.0, "rigid": False, "diameter": 0.05},
-    "tennis_ball": {"material": "tennis ball", "stiffness_mean": 4130.0, "stiffness_std": 65.0, "rigid": False, "diameter": 0.05},
+    "O1": {
+        "material": "Ecoflex-0030",
+        "stiffness_mean": 567.0,
+        "stiffness_std": 17.0,
+        "rigid": False,
+        "diameter": 0.05,
+    },
+    "O2": {
+        "material": "Ecoflex-0050",
+        "stiffness_mean": 683.0,
+        "stiffness_std": 15.0,
+        "rigid": False,
+        "diameter": 0.05,
+    },
+    "O3": {
+        "material": "Ecoflex-0030 : Dragonskin 10 = 1:1",
+        "stiffness_mean": 950.0,
+        "stiffness_std": 19.0,
+        "rigid": False,
+        "diameter": 0.05,
+    },
+    "O4": {
+        "material": "Ecoflex-0030 : Dragonskin 10 = 1:3",
+        "stiffness_mean": 1433.0,
+        "stiffness_std": 33.0,
+        "rigid": False,
+        "diameter": 0.05,
+    },
+    "O5": {
+        "material": "Ecoflex-0030 : Dragonskin 10 = 1:6",
+        "stiffness_mean": 1733.0,
+        "stiffness_std": 21.0,
+        "rigid": False,
+        "diameter": 0.05,
+    },
+    "O6": {
+        "material": "Dragonskin 10",
+        "stiffness_mean": 1967.0,
+        "stiffness_std": 15.0,
+        "rigid": False,
+        "diameter": 0.05,
+    },
+    "O7": {
+        "material": "3D-printed PLA",
+        "stiffness_mean": RIGID_LABEL,
+        "stiffness_std": 0.0,
+        "rigid": True,
+        "diameter": 0.05,
+        "contact_stiffness": RIGID_STIFFNESS,
+    },
+    "letter_cup": {
+        "material": "paper letter cup",
+        "stiffness_mean": 1215.0,
+        "stiffness_std": 24.0,
+        "rigid": False,
+        "diameter": 0.05,
+    },
+    "tennis_ball": {
+        "material": "tennis ball",
+        "stiffness_mean": 4130.0,
+        "stiffness_std": 65.0,
+        "rigid": False,
+        "diameter": 0.05,
+    },
 }
 MAIN_OBJECTS = ("O1", "O2", "O3", "O4", "O5", "O6", "O7")
 DAILY_OBJECTS = ("letter_cup", "tennis_ball")
@@ -192,8 +246,18 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
         hand = np.clip(1.0 + HAND_STIFFNESS_REL_STD * draws[:, 2], 0.5, 1.5)
         for i in range(n):
             groups[split == "repeat"].append(
-                (split, obj, i, keys[i], float(np.float32(k[i])), float(np.float32(span[i])), info,
-                 float(np.float32(k_contact[i])), float(hand[i])))
+                (
+                    split,
+                    obj,
+                    i,
+                    keys[i],
+                    float(np.float32(k[i])),
+                    float(np.float32(span[i])),
+                    info,
+                    float(np.float32(k_contact[i])),
+                    float(hand[i]),
+                )
+            )
 
     # One batched run: the reassembled system of ``repeat`` enters as per-trial parameter values.
     trials = groups[False] + groups[True]
@@ -229,13 +293,25 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
         for i in range(n):
             (_, _, _, _, k, span, info, k_contact, hand), r = results[(split, obj, i)]
             x = np.stack(
-                [r["ext_tension_middle"], r["ext_tension_index"], r["flex_tension"], r["encoder"], r["current"],
-                 _tendon.diff0(r["encoder"]), _tendon.diff0(r["current"])],
+                [
+                    r["ext_tension_middle"],
+                    r["ext_tension_index"],
+                    r["flex_tension"],
+                    r["encoder"],
+                    r["current"],
+                    _tendon.diff0(r["encoder"]),
+                    _tendon.diff0(r["current"]),
+                ],
                 axis=1,
             )
             y = np.stack([r["force"], np.full(n_samples, k, np.float32)], axis=1)
-            meta = {"stiffness": k, "rigid": bool(info["rigid"]), "span": span, "contact_stiffness": k_contact,
-                    "hand_stiffness": float(np.float32(hand0 * hand))}
+            meta = {
+                "stiffness": k,
+                "rigid": bool(info["rigid"]),
+                "span": span,
+                "contact_stiffness": k_contact,
+                "hand_stiffness": float(np.float32(hand0 * hand)),
+            }
             if split == "repeat":
                 meta["reassembled"] = True
             pieces.append((Trial(obj, split, meta), x, y))
@@ -250,8 +326,12 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
         "plant_overrides": {k: float(v) for k, v in (plant_overrides or {}).items()},
         "repeat_plant": repeat_changed,
         "trial_timing_s": dict(timing),
-        "command": {"pull_m": PULL, "ext_release_m": EXT_RELEASE, "placement_std_m": PLACEMENT_STD,
-                    "hand_stiffness_rel_std": HAND_STIFFNESS_REL_STD},
+        "command": {
+            "pull_m": PULL,
+            "ext_release_m": EXT_RELEASE,
+            "placement_std_m": PLACEMENT_STD,
+            "hand_stiffness_rel_std": HAND_STIFFNESS_REL_STD,
+        },
         "protocol_notes": (
             "SATA (Sec. III.B.2): grasp-and-release at 100 Hz; train/test 80/20 (quick 10/3) per object O1-O7; "
             "daily: letter_cup, tennis_ball (never trained on); repeat: reassembled actuation (repeat_plant) "

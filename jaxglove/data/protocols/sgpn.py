@@ -19,7 +19,7 @@ References:
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import jax
 import numpy as np
@@ -92,8 +92,16 @@ def _grasp(length: int, peak: float, u: np.ndarray) -> tuple[np.ndarray, dict]:
         t_off = t_hold + release[f]
         # Piecewise linear knots: rest, (pre-shape plateau,) full, hold, release, rest.
         if two_stage:
-            kt = [0.0, t0, t0 + ramp_up * pre_level, t0 + ramp_up * pre_level + pre_hold, t_up + pre_hold,
-                  t_off, t_off + ramp_down, dur + 1.0]
+            kt = [
+                0.0,
+                t0,
+                t0 + ramp_up * pre_level,
+                t0 + ramp_up * pre_level + pre_hold,
+                t_up + pre_hold,
+                t_off,
+                t_off + ramp_down,
+                dur + 1.0,
+            ]
             kv = [0.0, 0.0, pre_level, pre_level, 1.0, 1.0, 0.0, 0.0]
         else:
             kt = [0.0, t0, t_up, t_off, t_off + ramp_down, dur + 1.0]
