@@ -93,7 +93,7 @@ def quick_dataset(seed: int = 0):
     )
     gen = sysid.build_problem(skel, NAMES, list(range(nt)), scale={c: 1.0 for c in chans})
     z = sysid.to_unconstrained(gen, np.array([TRUE[k] for k in NAMES]))
-    r, _ = sysid._compiled("exact")(gen, jnp.asarray(z[None], jnp.float32))
+    r, _ = sysid.residual_jacobian_program("exact")(gen, jnp.asarray(z[None], jnp.float32))
     sim = np.asarray(r[0]).reshape(np.asarray(gen.measured).shape)
     flat = _noise(sim, gen.channels, np.random.default_rng(seed)).reshape(-1, len(chans))
     return Dataset(**{**skel.__dict__, "x": flat[:, :5].astype(np.float32), "y": flat[:, 5:].astype(np.float32)})
@@ -165,12 +165,12 @@ def run(
         + [("exact", 1e-2, False)]
     )
     z = jnp.asarray(z0, jnp.float32)
-    r0 = sysid._compiled_residual()(prob, z)
+    r0 = sysid.residual_program()(prob, z)
     for kind, h, lazy in methods:  # compile (one program per kind) + warm up
         if lazy:
-            sysid._compiled_jacobian(kind)(prob, z, r0, h)
+            sysid.jacobian_program(kind)(prob, z, r0, h)
         else:
-            sysid._compiled(kind)(prob, z, h)
+            sysid.residual_jacobian_program(kind)(prob, z, h)
     max_iter = 30 if problem == "recovery" else 60
     fit = lambda jac, h, lazy, **kw: sysid.fit(
         ds, names, trials, init=start, max_iter=max_iter, jacobian=jac, fd_step=h, lazy_jacobian=lazy, **kw

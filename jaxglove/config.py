@@ -31,7 +31,16 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
+
+def _config_dir() -> Path:
+    # Installed, the shipped configs are the package data ``jaxglove/configs``; in a source tree (or
+    # an editable install) they are the repository's top-level ``configs/``.
+    here = Path(__file__).resolve().parent
+    return here / "configs" if (here / "configs").is_dir() else here.parent / "configs"
+
+
+#: The shipped configs: ``<model>.toml`` training configs and ``sweeps/<name>.toml`` sweep configs.
+CONFIG_DIR = _config_dir()
 
 
 class ConfigError(JaxgloveError, ValueError):
@@ -153,6 +162,30 @@ def _deepcopy(d: Any) -> Any:
     if isinstance(d, list):
         return [_deepcopy(v) for v in d]
     return d
+
+
+def shipped_configs(folder: str = "") -> tuple[str, ...]:
+    """The names of the configs shipped in ``CONFIG_DIR / folder`` (``sata_lstm``, ...)."""
+    return tuple(sorted(p.stem for p in (CONFIG_DIR / folder).glob("*.toml")))
+
+
+def config_file(name: str | Path, folder: str = "") -> Path:
+    """A config file: ``name`` itself if it exists, else the shipped config of that name.
+
+    ``jaxglove train --config sata_lstm`` and ``--config configs/sata_lstm.toml`` (outside a source
+    tree too) name the same shipped file; sweep configs are looked up in ``folder = "sweeps"``.
+
+    Raises:
+      ConfigError: neither a file nor a shipped config (the shipped names listed).
+    """
+    path = Path(name)
+    if path.exists():
+        return path
+    shipped = CONFIG_DIR / folder / (path.name if path.suffix == ".toml" else f"{path.name}.toml")
+    if path.parent in (Path("."), Path("configs"), Path("configs") / folder) and shipped.is_file():
+        return shipped
+    names = ", ".join(shipped_configs(folder))
+    raise ConfigError(f"{path}: no such config file (shipped configs: {names})")
 
 
 def read_toml(path: str | Path) -> dict:

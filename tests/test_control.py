@@ -335,7 +335,7 @@ def test_contact_command_is_the_closing_stroke():
     held = []
     for u in (u_c - 0.002, u_c + 0.002):  # as long as the ramp (640 samples): the same compiled plant
         cmd = jnp.asarray(np.tile([u, -control.EXT_RATIO["bt"] * u], (640, 1)), jnp.float32)
-        out = control._simulate_jit()("bt", s3, cmd, jnp.broadcast_to(th, cmd.shape), jax.random.key(0))
+        out = control.compiled_simulate()("bt", s3, cmd, jnp.broadcast_to(th, cmd.shape), jax.random.key(0))
         held.append(float(out["force_true"][-10:].mean()))
     assert held[0] < 0.05 < held[1], held
 

@@ -63,11 +63,17 @@ def test_tiny_reproduce_writes_results_tables_figures_and_runs(tiny_sata):
         assert {"rmse", "mae", "mape"} <= set(m) and m["rmse"] > 0
     assert set(saved["per_object"]["lstm"]) == {"O1", "O2", "O3"}
     assert saved["repeat"]["lstm"]["rmse"] is not None and set(saved["daily"]["lr"]) == {"O1", "O2", "O3"}
-    assert saved["orderings"]["lstm < lr"] in (True, False)
+    rmse = {k: saved["models"][k]["rmse"] for k in ("lstm", "lr")}
+    assert saved["orderings"]["lstm < lr"] is (rmse["lstm"] < rmse["lr"])
     assert saved["wall_time_s"]["total_s"] > 0
     tables = (out / "tables.md").read_text()
     assert "Table III" in tables and "Table IV" in tables and "Table V" in tables
-    assert tables == tables_markdown(res)
+    # Table III holds each model's saved test numbers, Table IV its per-object RMSE
+    for name, label in (("lstm", "LSTM"), ("lr", "LR")):
+        m = saved["models"][name]
+        assert f"| {label} | {m['rmse']:.3f} | {m['mae']:.3f} | {m['mape']:.1f} |" in tables, name
+        per = saved["per_object"][name]
+        assert f"| {label} | " + " | ".join(f"{per[o]:.2f}" for o in ("O1", "O2", "O3")) + " |" in tables, name
     for fig in ("fig_traces.png", "fig_per_object_rmse.png", "fig_hysteresis.png"):
         assert (out / fig).stat().st_size > 1000, fig
     assert "figures_error" not in saved

@@ -1,7 +1,7 @@
 """Tests of `jaxglove.sysid`: solver and covariance on closed-form problems, trial reconstruction,
 and recovery of plant parameters from noisy simulated trials (one compiled residual-Jacobian).
 
-The MJX part compiles one program (``_compiled("exact")`` for one problem shape) once per module:
+The MJX part compiles one program (``residual_jacobian_program("exact")`` for one problem shape) once per module:
 the synthetic trials are generated with the primal output of that same program (noise-free signals
 at the true parameters) plus the plant's sensor-noise model drawn in numpy, and then fitted.
 """
@@ -16,7 +16,11 @@ from jaxglove import sysid
 from jaxglove.cli import main
 from jaxglove.data.dataset import Dataset, Trial
 
-RECOVERY_TOL = 0.02  # the issue's target: 2 % relative error
+# Recovery is asserted against the fit's own standard error: with 8 noisy trials every parameter's
+# error is within a fraction of its se (docs/sysid.md: mu 1e-5 %, tendon stiffness 0.008 %, object
+# stiffness 0.03 %, damping 0.01 %; se 0.01-0.5 %); a 3 se bound fails a wrong fit by orders of
+# magnitude and a correct one only with a 0.3 % chance per parameter on another noise draw.
+RECOVERY_SE = 3.0
 FIT_NAMES = ("mu", "tendon_stiffness", "object_stiffness", "object_damping")
 TRUE = {"mu": 0.15, "tendon_stiffness": 3000.0, "object_stiffness": 1200.0, "object_damping": 8.0}
 START = {"mu": 0.12, "tendon_stiffness": 2400.0, "object_stiffness": 1500.0, "object_damping": 6.0}  # -20..+25 %
@@ -357,7 +361,7 @@ def recovery():
     skel = _sata_skeleton()
     ids = list(range(skel.num_trials))
     gen = sysid.build_problem(skel, FIT_NAMES, ids, scale={c: 1.0 for c in sysid.RESIDUAL_CHANNELS["sata"]})
-    fn = sysid._compiled("exact")
+    fn = sysid.residual_jacobian_program("exact")
     z_true = sysid.to_unconstrained(gen, np.array([TRUE[n] for n in FIT_NAMES]))
     r, jac = fn(gen, jnp.asarray(z_true[None], jnp.float32))
     sim = np.asarray(r[0]).reshape(np.asarray(gen.measured).shape)
@@ -390,17 +394,12 @@ def test_exact_jacobian_matches_central_differences(recovery):
 
 
 @pytest.mark.parametrize("name", FIT_NAMES)
-def test_recovers_parameter_within_two_percent(recovery, name):
+def test_recovers_parameter_within_three_standard_errors(recovery, name):
     res = recovery["res"]
-    print(
-        "recovery:",
-        {n: (res.params[n], res.stderr[n], res.params[n] / TRUE[n] - 1) for n in FIT_NAMES},
-        res.iterations,
-        res.cost,
-    )
-    err = abs(res.params[name] / TRUE[name] - 1)
-    assert err <= RECOVERY_TOL, (
-        f"{name}: {res.params[name]:.5g} vs {TRUE[name]:.5g} ({err:.2%}, se {res.stderr[name]:.3g})"
+    err, se = res.params[name] - TRUE[name], res.stderr[name]
+    assert 0 < se < 0.01 * TRUE[name], f"{name}: se {se:.3g} (a 1 % se would not identify it)"
+    assert abs(err) <= RECOVERY_SE * se, (
+        f"{name}: {res.params[name]:.6g} vs {TRUE[name]:.6g} ({err / TRUE[name]:+.4%}, {err / se:+.2f} se)"
     )
 
 
@@ -452,5 +451,5 @@ def test_cli_sysid_json(recovery, tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert set(out) == {"params", "stderr", "cost"}
     for n in ("mu", "tendon_stiffness"):  # started at the truth: stays within the noise
-        assert abs(out["params"][n] / TRUE[n] - 1) < RECOVERY_TOL, n
+        assert abs(out["params"][n] - TRUE[n]) <= RECOVERY_SE * out["stderr"][n], n
     assert (tmp_path / "out" / "result.json").is_file()

@@ -111,10 +111,12 @@ def _protocol(run_dir):
 
 
 def run(args: argparse.Namespace) -> int:
+    from jaxglove import gloves
     from jaxglove.errors import JaxgloveError
 
     protocol = _protocol(args.run)
-    if protocol == "sgpn":
+    glove = gloves.GLOVES.get(protocol)
+    if glove is not None and not glove.drive_position:  # no tendon drive: the pneumatic glove's position control
         return _position(args)
     if args.positions or args.data:
         raise JaxgloveError("--positions / --data need an sgpn run")

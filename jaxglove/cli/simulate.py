@@ -7,9 +7,8 @@ import math
 import sys
 from pathlib import Path
 
+from jaxglove import gloves
 from jaxglove.errors import JaxgloveError
-
-_PROTOCOLS = ("sata", "bt", "sgpn")  # = jaxglove.data.protocols.PROTOCOLS (not imported: keep --help fast)
 
 
 def add_parser(subparsers) -> None:
@@ -69,8 +68,8 @@ def parse_objects(text: str | None) -> list[str] | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.protocol not in _PROTOCOLS:
-        raise JaxgloveError(f"unknown protocol '{args.protocol}' (choose from {', '.join(_PROTOCOLS)})")
+    if args.protocol not in gloves.NAMES:
+        raise JaxgloveError(f"unknown protocol '{args.protocol}' (choose from {', '.join(gloves.NAMES)})")
     out = Path(args.out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise JaxgloveError(f"{out}: output directory exists and is not empty")

@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxglove import gloves
 from jaxglove.data.dataset import SPLITS, Dataset, Trial
 from jaxglove.errors import JaxgloveError
 
@@ -152,18 +153,10 @@ def read_column_map(path: str | os.PathLike) -> tuple[dict[str, str], tuple[str,
 
 
 def _protocol_schema(protocol: str) -> tuple[tuple[str, ...], tuple[str, ...], dict, float, int, dict]:
-    from jaxglove.data import protocols
-
-    mod = protocols.get_protocol(protocol)
-    objects = getattr(mod, "OBJECTS", {})
-    return (
-        tuple(mod.INPUTS),
-        tuple(mod.TARGETS),
-        dict(mod.UNITS),
-        protocols.rate_hz(protocol),
-        protocols.default_window(protocol),
-        dict(objects),
-    )
+    if protocol not in gloves.NAMES:
+        raise JaxgloveError(f"unknown protocol '{protocol}' (choose from {', '.join(gloves.NAMES)})")
+    g = gloves.get(protocol)
+    return g.inputs, g.targets, dict(g.units), g.rate_hz, g.window, gloves.plain(g.objects)
 
 
 def _parse_numeric(name: str, column: str, cells: list[str], lines: np.ndarray) -> np.ndarray:

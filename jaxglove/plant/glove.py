@@ -43,18 +43,19 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from flax import struct
-from mujoco.mjx._src import forward as mjx_forward  # noqa: E402  (after the quiet import of mjx)
-from mujoco.mjx._src import passive as mjx_passive
-from mujoco.mjx._src import smooth as mjx_smooth
-from mujoco.mjx._src import support as mjx_support
 
+# The one private MJX function used: no public one advances the state with a given acceleration
+# (``mjx.euler`` factorises ``M`` again and solves for its own).
+from mujoco.mjx._src.forward import _advance as mjx_advance
+
+from jaxglove import gloves
 from jaxglove.errors import JaxgloveError
 from jaxglove.plant import drives, objects, sensors, tsm
 from jaxglove.plant._mjx import mjx
 
 VARIANTS = ("sata", "bt")
 #: Sensor rates of the papers (Hz): SATA 100 Hz, BT 80 Hz.
-DEFAULT_RATE_HZ = {"sata": 100.0, "bt": 80.0}
+DEFAULT_RATE_HZ = {v: gloves.get(v).rate_hz for v in VARIANTS}
 #: Largest physics substep (s); the substep is 1 / (rate * ceil(1 / (rate * DT_TARGET))): 1 ms at
 #: 100 Hz (10 substeps), 0.96 ms at 80 Hz (13). Stable for the rigid object (20 kN/m): the fingertip
 #: and tendon kinematics are advanced to the current state before the penalties are evaluated.
@@ -465,26 +466,23 @@ def _mjx_step(m, d, bodies: tuple[int, ...], force: jax.Array, torque: jax.Array
     solved by `_spd_solve` (forward mode reuses the primal Cholesky factor). ``d.qacc`` is not
     updated (nothing reads it; MJX's step stores it only as the next warm start).
     """
-    smooth = mjx_smooth
-    d = smooth.kinematics(m, d)
-    d = smooth.com_pos(m, d)
-    d = smooth.tendon(m, d)
-    d = smooth.crb(m, d)
-    d = smooth.transmission(m, d)
+    d = mjx.kinematics(m, d)
+    d = mjx.com_pos(m, d)
+    d = mjx.tendon(m, d)
+    d = mjx.crb(m, d)
+    d = mjx.transmission(m, d)
     d = d.tree_replace(
         {"_impl.actuator_velocity": d._impl.actuator_moment @ d.qvel, "_impl.ten_velocity": d._impl.ten_J @ d.qvel}
     )
-    d = smooth.com_vel(m, d)
-    d = mjx_passive.passive(m, d)
-    d = smooth.rne(m, d)
-    d = mjx_forward.fwd_actuation(m, d)
+    d = mjx.com_vel(m, d)
+    d = mjx.passive(m, d)
+    d = mjx.rne(m, d)
+    d = mjx.fwd_actuation(m, d)
     idx = jnp.array(bodies)
-    qfrc_x = jax.vmap(mjx_support.apply_ft, in_axes=(None, None, 0, 0, 0, 0))(
-        m, d, force, torque, d.xipos[idx], idx
-    ).sum(0)
+    qfrc_x = jax.vmap(mjx.apply_ft, in_axes=(None, None, 0, 0, 0, 0))(m, d, force, torque, d.xipos[idx], idx).sum(0)
     qfrc = d.qfrc_passive - d.qfrc_bias + d.qfrc_actuator + d.qfrc_applied + qfrc_x
     qacc = _spd_solve(d._impl.M + jnp.diag(m.opt.timestep * m.dof_damping), qfrc)
-    return mjx_forward._advance(m, d.replace(qfrc_smooth=qfrc), d.act_dot, qacc)
+    return mjx_advance(m, d.replace(qfrc_smooth=qfrc), d.act_dot, qacc)
 
 
 def _substep(model: GloveModel, params: GloveParams, m, carry, command, theta):
@@ -639,10 +637,7 @@ def _signals(model: GloveModel, params: GloveParams, state: GloveState, aux: dic
 
 
 #: Noisy sensor channels returned by ``simulate`` per variant (the rest are ground truth).
-SENSOR_CHANNELS = {
-    "sata": ("ext_tension_middle", "ext_tension_index", "flex_tension", "encoder", "current", "force"),
-    "bt": ("position", "flex_tension", "ext_tension", "flex_bending", "ext_bending", "force"),
-}
+SENSOR_CHANNELS = {v: gloves.get(v).sensor_channels for v in VARIANTS}
 
 
 def sample_step(

@@ -18,31 +18,11 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-#: Stiffness standing in for the rigid PLA cylinder (N/m): 10x the stiffest silicone of SATA Table I;
-#: 0.4 mm deformation at 8 N, stable with the 0.5 ms substep of the plant.
-RIGID_STIFFNESS = 2.0e4
-
-#: Damping of the rigid stand-in (N s/m): damping ratio about 0.15 for the fingertip's ~60 g
-#: effective mass.
+#: Damping of the rigid stand-in (N s/m, stiffness `jaxglove.gloves.RIGID_STIFFNESS`): damping ratio
+#: about 0.15 for the fingertip's ~60 g effective mass.
 RIGID_DAMPING = 10.0
 #: Damping of the silicone objects (N s/m): creep time constant c/k of 3-9 ms.
 SILICONE_DAMPING = 5.0
-
-#: SATA Table I and the daily objects of SATA Sec. IV.E: name -> (stiffness N/m, damping N s/m).
-SATA_OBJECTS = {
-    "O1": (567.0, SILICONE_DAMPING),
-    "O2": (683.0, SILICONE_DAMPING),
-    "O3": (950.0, SILICONE_DAMPING),
-    "O4": (1433.0, SILICONE_DAMPING),
-    "O5": (1733.0, SILICONE_DAMPING),
-    "O6": (1967.0, SILICONE_DAMPING),
-    "O7": (RIGID_STIFFNESS, RIGID_DAMPING),
-    "letter_cup": (1215.0, SILICONE_DAMPING),
-    "tennis_ball": (4130.0, SILICONE_DAMPING),
-}
-#: BT dynamometer spans between thumb and index finger (m), objects 1-5 (its stiffness is the
-#: ``bt`` default ``object_stiffness``, 15 kN/m: load cell, 3D-printed saddles and acrylic spacers).
-BT_SPANS = {"1": 0.068, "2": 0.073, "3": 0.078, "4": 0.083, "5": 0.088}
 
 
 def kelvin_voigt_force(

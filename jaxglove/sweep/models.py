@@ -29,161 +29,32 @@ member's run directory and evaluates it with `jaxglove.train.evaluate`.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import math
+import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from tqdm import tqdm
 
 from jaxglove.data import windows
 from jaxglove.data.dataset import Dataset
 from jaxglove.errors import JaxgloveError
+from jaxglove.sweep import report
 from jaxglove.sweep import sharding as S
-from jaxglove.train.config import TrainConfig, config_from_dict
-from jaxglove.train.loop import (
-    epoch_body,
-    epoch_key,
-    init_key,
-    optimizer,
-    pad_batches,
-    prepare,
-    select_channels,
-    weighted_sq_error,
-)
+from jaxglove.sweep.vmapped import Hyper, Norm, sweep_fns
+from jaxglove.train import Run, evaluate, fit_epochs, train
+from jaxglove.train import checkpoint as ckpt
+from jaxglove.train.config import TrainConfig, config_from_dict, to_dict, write_config
+from jaxglove.train.epoch import pad_batches
+from jaxglove.train.setup import init_key, prepare, select_channels
 
 ProgressFn = Callable[[dict], None]
-
-
-# ----------------------------------------------------------------------------------------------------
-# Pure parts: one member's epoch, vmapped
-
-
-class Hyper(NamedTuple):
-    """Per-member traced hyperparameters (each ``[M]``, ``loss_weights`` ``[M, Y]``)."""
-
-    seed: jax.Array
-    learning_rate: jax.Array
-    weight_decay: jax.Array
-    noise_std: jax.Array
-    loss_weights: jax.Array
-
-
-class Norm(NamedTuple):
-    """Per-member normalisation statistics (``[M, F]`` and ``[M, Y]``)."""
-
-    x_mean: jax.Array
-    x_std: jax.Array
-    y_mean: jax.Array
-    y_std: jax.Array
-
-
-def member_epoch_fn(model, batch_size: int, window: int, noise: bool) -> Callable:
-    """One member's epoch: `jaxglove.train.loop.make_epoch_fn`'s scan with traced hyperparameters.
-
-    Returns ``epoch(params, opt_state, h: Hyper, norm: Norm, epoch, x_raw, y_raw, ends) -> (params,
-    opt_state, loss)`` for unbatched ``h`` and ``norm`` (scalars and ``[F]``/``[Y]`` vectors): the
-    windows ending at ``ends [W]`` are shuffled with ``epoch_key(h.seed, epoch)``, the last batch is
-    padded and masked, each step gathers ``[B, T, F]`` raw windows, normalises them, adds
-    ``noise_std``-scaled Gaussian noise (when ``noise``; static) and takes one step of
-    ``optimizer(h.learning_rate, h.weight_decay)``.
-    """
-    body = epoch_body(model, batch_size, window, noise)
-
-    def epoch(params, opt_state, h, norm, epoch_index, x, y, ends):
-        tx = optimizer(h.learning_rate, h.weight_decay)
-        return body(
-            params, opt_state, epoch_key(h.seed, epoch_index), x, y, ends, tx, h.loss_weights, h.noise_std, norm
-        )
-
-    return epoch
-
-
-def member_val_fn(model, window: int) -> Callable:
-    """One member's validation loss over ``[nb, b]`` batches (`make_eval_fn`'s ``loss_fn``)."""
-    predict = jax.vmap(model.predict, in_axes=(None, 0))
-
-    def val(params, norm, w, x, y, ends, mask):
-        def one(args):
-            e, m = args
-            xb = (windows.gather(x, e, window) - norm.x_mean) / norm.x_std
-            yb = (y[e] - norm.y_mean) / norm.y_std
-            return jnp.sum(weighted_sq_error(predict(params, xb), yb, w.astype(y.dtype)) * m)
-
-        return jnp.sum(jax.lax.map(one, (ends, mask))) / jnp.maximum(jnp.sum(mask), 1.0)
-
-    return val
-
-
-class SweepFns(NamedTuple):
-    """The jitted, member-vmapped functions of one group."""
-
-    init: Callable  # (seeds [M]) -> (params, opt_state)
-    epoch: Callable  # (params, opt_state, h, norm, epoch, x, y, ends [M, W]) -> (params, opt_state, loss [M])
-    val: Callable  # (params, norm, w [M, Y], x, y, ends [M, nb, b], mask) -> [M]
-    select: Callable  # (mask [M], new, old) -> tree: new where mask else old
-    width: int | None  # members vmapped together (None: all)
-
-
-@functools.lru_cache(maxsize=32)
-def sweep_fns(
-    model_name: str, model_config: Any, batch_size: int, window: int, noise: bool, width: int | None = None
-) -> SweepFns:
-    """Builds (and caches) the vmapped, jitted functions of a group.
-
-    Args:
-      model_name, model_config: the group's model.
-      batch_size, window, noise: the group's static training settings.
-      width: members vmapped together in the epoch; None: all of them (one vmap, the GPU default);
-        ``k``: chunks of ``k`` vmapped members, unrolled side by side in the same compiled program
-        (``1``: every member its own unbatched computation, for CPUs where batched small matmuls
-        lose to plain ones; compile time grows with the number of chunks).
-    """
-    from jaxglove.nn import get_model
-
-    model = get_model(model_name, config=model_config)
-    tx0 = optimizer(1e-3, 0.0)  # the state's structure does not depend on the hyperparameters
-
-    def init_one(seed):
-        params = model.init(init_key(seed))
-        return params, tx0.init(params)
-
-    member = member_epoch_fn(model, batch_size, window, noise)
-    if width is None:
-        epoch = jax.vmap(member, in_axes=(0, 0, 0, 0, None, None, None, 0))
-    else:
-        many = jax.vmap(member, in_axes=(0, 0, 0, 0, None, None, None, 0))
-
-        def epoch(params, opt_state, h, norm, epoch_index, x, y, ends):
-            # Chunks unrolled at trace time: width 1 gives plain (unbatched) matmuls, which XLA:CPU
-            # hands to Eigen, where batched dots of small matrices get a slower loop.
-            m = ends.shape[0]
-            outs = []
-            for lo in range(0, m, width):
-                hi = min(lo + width, m)
-                args = jax.tree.map(lambda a: a[lo:hi], (params, opt_state, h, norm, ends))
-                if outs:  # one chunk after another (no oversubscription of the intra-op threads)
-                    args, _ = jax.lax.optimization_barrier((args, outs[-1]))
-                if hi - lo == 1:
-                    sq = jax.tree.map(lambda a: a[0], args)
-                    outs.append(jax.tree.map(lambda a: a[None], member(*sq[:4], epoch_index, x, y, sq[4])))
-                else:
-                    outs.append(many(*args[:4], epoch_index, x, y, args[4]))
-            return jax.tree.map(lambda *a: jnp.concatenate(a, axis=0), *outs)
-
-    val = jax.vmap(member_val_fn(model, window), in_axes=(0, 0, 0, None, None, 0, 0))
-
-    def select(mask, new, old):
-        return jax.tree.map(lambda a, b: jnp.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), new, old)
-
-    return SweepFns(
-        jax.jit(jax.vmap(init_one)), jax.jit(epoch, donate_argnums=(0, 1)), jax.jit(val), jax.jit(select), width
-    )
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -356,45 +227,46 @@ def train_group(
 
     t0 = time.perf_counter()
     params, opt_state = fns.init(hyper.seed)
-    best_params = jax.tree.map(jnp.copy, params)
-    best_opt = jax.tree.map(jnp.copy, opt_state)
     m_pad = len(mem)
-    best_val = np.full(m_pad, np.inf)
-    best_epoch = np.full(m_pad, -1)
-    diverged = np.full(m_pad, -1)
+    best = {"params": jax.tree.map(jnp.copy, params), "opt": jax.tree.map(jnp.copy, opt_state)}
     history: list[list] = [[] for _ in range(m_pad)]
     epochs = cfg0.epochs
-    for epoch in range(epochs):
-        te = time.perf_counter()
-        params, opt_state, loss = fns.epoch(params, opt_state, hyper, norm, jnp.asarray(epoch, jnp.int32), x, y, ends)
-        val = fns.val(params, norm, vw, x, y, vb, vm) if has_val else loss
-        loss_h = np.asarray(loss, np.float64)
-        val_h = np.asarray(val, np.float64)
-        bad = ~(np.isfinite(loss_h) & np.isfinite(val_h))
-        diverged = np.where(bad & (diverged < 0), epoch, diverged)
-        improved = (val_h < best_val) & (diverged < 0)
-        if improved.any():
-            imp = S.shard_leading(jnp.asarray(improved), mesh)
-            best_params = fns.select(imp, params, best_params)
-            best_opt = fns.select(imp, opt_state, best_opt)
-            best_val = np.where(improved, val_h, best_val)
-            best_epoch = np.where(improved, epoch, best_epoch)
-        dt = round(time.perf_counter() - te, 4)
+
+    def one_epoch(state, epoch):
+        params, opt_state, loss = fns.epoch(*state, hyper, norm, jnp.asarray(epoch, jnp.int32), x, y, ends)
+        return (params, opt_state), loss
+
+    def on_epoch(state, st):
+        if st.improved.any():
+            imp = S.shard_leading(jnp.asarray(st.improved), mesh)
+            best["params"] = fns.select(imp, state[0], best["params"])
+            best["opt"] = fns.select(imp, state[1], best["opt"])
         for i in range(m_pad):
-            history[i].append(
-                {
-                    "epoch": epoch,
-                    "train_loss": float(loss_h[i]),
-                    "val_loss": float(val_h[i]),
-                    "best_val_loss": float(best_val[i]),
-                    "best_epoch": int(best_epoch[i]),
-                    "time_s": dt,
-                }
-            )
-        if timings is not None and epoch == 0:
+            history[i].append(st.record(i))
+        if timings is not None and st.epoch == 0:
             timings["first_epoch_s"] = time.perf_counter() - t0
         if progress_fn is not None:
-            progress_fn({"epoch": epoch, "epochs": epochs, "train_loss": loss_h[:n_real], "val_loss": val_h[:n_real]})
+            progress_fn(
+                {
+                    "epoch": st.epoch,
+                    "epochs": epochs,
+                    "train_loss": st.train_loss[:n_real],
+                    "val_loss": st.val_loss[:n_real],
+                }
+            )
+
+    val_fn = (lambda state: fns.val(state[0], norm, vw, x, y, vb, vm)) if has_val else None
+    fitted = fit_epochs(
+        one_epoch,
+        val_fn,
+        (params, opt_state),
+        epochs=epochs,
+        best_val_loss=np.full(m_pad, np.inf),
+        best_epoch=np.full(m_pad, -1),
+        on_epoch=on_epoch,
+    )
+    (params, opt_state), best_val, best_epoch, diverged = fitted
+    best_params, best_opt = best["params"], best["opt"]
     jax.block_until_ready(params)
     if timings is not None:
         timings["train_s"] = time.perf_counter() - t0
@@ -421,9 +293,6 @@ def train_group(
 
 def fit_member(m: Member, dataset: Dataset, run_dir: Path | None) -> MemberResult:
     """A non-gradient member (``lr``, ``rf``): fitted alone by `jaxglove.train.train`."""
-    from jaxglove.train import train
-    from jaxglove.train.config import to_dict
-
     opts = {k: v for k, v in to_dict(m.cfg).items() if k not in ("model", "epochs", "protocol")}
     res = train(dataset, model=m.cfg.model, epochs=m.cfg.epochs, protocol=m.cfg.protocol, run_dir=run_dir, **opts)
     return MemberResult(
@@ -437,8 +306,6 @@ def fit_member(m: Member, dataset: Dataset, run_dir: Path | None) -> MemberResul
 
 def write_member_run(r: MemberResult, dataset: Dataset, run_dir: Path) -> None:
     """Writes a member as a ``jaxglove train`` run directory (config, run.json, metrics, checkpoints)."""
-    from jaxglove.train import checkpoint as ckpt
-
     m = r.member
     run = ckpt.RunWriter(
         run_dir,
@@ -475,9 +342,6 @@ def evaluate_member(r: MemberResult, dataset: Dataset, split: str = "test") -> d
     Returns:
       ``{rmse, mae, mape, unit, per_object: {object: rmse}}`` (None values when not evaluable).
     """
-    from jaxglove.train import evaluate
-    from jaxglove.train.evaluation import Run
-
     if r.diverged_epoch is not None and r.best_epoch < 0:
         return {"rmse": None, "mae": None, "mape": None}
     m = r.member
@@ -515,8 +379,6 @@ def run_sweep(
     Returns:
       The ``results.json`` dict.
     """
-    from jaxglove.sweep import report
-
     t_start = time.perf_counter()
     if mesh == "auto":
         mesh = S.default_mesh()
@@ -533,10 +395,6 @@ def run_sweep(
     total = sum(g[0].cfg.epochs if g[0].net.trainable else 1 for g in groups.values())
     bar = None
     if progress:
-        import sys
-
-        from tqdm import tqdm
-
         bar = tqdm(total=total, desc="sweep", unit="epoch", file=sys.stderr, dynamic_ncols=True)
     results: dict[int, MemberResult] = {}
     group_info = []
@@ -592,8 +450,6 @@ def run_sweep(
             if m.net.trainable and write_runs:
                 write_member_run(r, dataset, mdir)
             elif not write_runs:
-                from jaxglove.train.config import write_config
-
                 mdir.mkdir(parents=True, exist_ok=True)
                 write_config(m.cfg, mdir)
         try:

@@ -15,9 +15,9 @@ Optional ``start_s``, ``grasp_s``, ``hold_s``, ``release_s``, ``rest_s`` overrid
 Every grid point is one SATA grasp-and-release trial (`jaxglove.plant.drives.sata_grasp_command`) on
 ``default_params("sata")`` with the point's values; all points run in one
 ``jax.jit(jax.vmap(glove.simulate))`` call whose batch axis is sharded over the devices. The
-estimator's inputs are built as the ``sata`` protocol builds them (``d_encoder``, ``d_current``:
-differences), normalised with the run's statistics, and compared with the plant's ``force`` (the FSR
-reading, the dataset's target) and ``force_true`` (the contact force).
+estimator's inputs are the glove's channels (`jaxglove.gloves.Glove.channels`, as the ``sata``
+protocol builds them), normalised with the run's statistics, and compared with the plant's ``force``
+(the FSR reading, the dataset's target) and ``force_true`` (the contact force).
 """
 
 from __future__ import annotations
@@ -34,9 +34,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxglove import gloves
 from jaxglove._plot import pyplot, save_png
+from jaxglove.data.dataset import Trial
+from jaxglove.data.protocols import assemble, sata
 from jaxglove.errors import JaxgloveError
+from jaxglove.plant import drives, glove
+from jaxglove.sweep import report
 from jaxglove.sweep import sharding as S
+from jaxglove.train import load_run, predict
+from jaxglove.train import metrics as M
 
 THETA = "theta"
 PHASES = ("start_s", "grasp_s", "hold_s", "release_s", "rest_s")
@@ -50,8 +57,6 @@ def grid_points(grid: Mapping[str, list]) -> list[dict]:
       JaxgloveError: an unknown parameter name, an empty or non-numeric list, a value outside the
         parameter's documented bounds.
     """
-    from jaxglove.plant import glove
-
     if not grid:
         raise JaxgloveError("plant.grid: expected a table of lists (object_stiffness = [200.0, 5000.0])")
     for name, values in grid.items():
@@ -76,9 +81,6 @@ def grid_points(grid: Mapping[str, list]) -> list[dict]:
 
 def trial_command(plant: Mapping[str, Any]) -> np.ndarray:
     """``[S, 2]`` SATA grasp command of the ``[plant]`` table's timing."""
-    from jaxglove.data.protocols import sata
-    from jaxglove.plant import drives
-
     timing = dict(sata.TIMING[bool(plant.get("quick", True))])
     timing.update({k: float(plant[k]) for k in PHASES if k in plant})
     build = jax.jit(drives.sata_grasp_command, static_argnames=("rate_hz", *timing))
@@ -88,7 +90,6 @@ def trial_command(plant: Mapping[str, Any]) -> np.ndarray:
 @functools.lru_cache(maxsize=4)
 def batched_rollout(variant: str = "sata"):
     """``jax.jit(jax.vmap(one))`` with ``one(params, theta, key_data, command) -> channel -> [S]``."""
-    from jaxglove.plant import glove
 
     def one(params, theta, key_data, command):
         th = jnp.broadcast_to(theta, command.shape).astype(jnp.float32)
@@ -112,8 +113,6 @@ def simulate_points(
       channel -> ``[P, S]`` numpy arrays (all of the plant's channels, or ``channels``); with
       ``on_device`` the (sharded) jax arrays, the point axis still padded to a multiple of the devices.
     """
-    from jaxglove.plant import glove
-
     if mesh == "auto":
         mesh = S.default_mesh()
     n = len(points)
@@ -140,23 +139,6 @@ def simulate_points(
     return {c: np.asarray(out[c])[:n] for c in keep}
 
 
-def _sata_inputs(r: Mapping[str, np.ndarray], j: int) -> np.ndarray:
-    from jaxglove.data.protocols import _tendon
-
-    return np.stack(
-        [
-            r["ext_tension_middle"][j],
-            r["ext_tension_index"][j],
-            r["flex_tension"][j],
-            r["encoder"][j],
-            r["current"][j],
-            _tendon.diff0(r["encoder"][j]),
-            _tendon.diff0(r["current"][j]),
-        ],
-        axis=1,
-    )
-
-
 def run_plant_sweep(
     plant: Mapping[str, Any],
     run_dir: str | Path,
@@ -179,12 +161,6 @@ def run_plant_sweep(
       ``mape`` against the FSR ``force``, ``rmse_true`` against ``force_true``, ``peak_force``, and
       ``stiffness_rmse`` for models with a stiffness target).
     """
-    from jaxglove.data.dataset import Trial
-    from jaxglove.data.protocols import _tendon, sata
-    from jaxglove.sweep import report
-    from jaxglove.train import load_run, predict
-    from jaxglove.train import metrics as M
-
     t0 = time.perf_counter()
     unknown = [k for k in plant if k not in _KNOWN]
     if unknown:
@@ -193,7 +169,7 @@ def run_plant_sweep(
     if out is not None and out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise JaxgloveError(f"{out}: output directory exists and is not empty")
     run = load_run(run_dir)
-    if run.config.protocol != "sata":
+    if run.config.protocol != gloves.SATA.name:
         raise JaxgloveError(f"{run_dir}: plant sweeps support sata estimators (this run is '{run.config.protocol}')")
     grid = dict(plant.get("grid", {}))
     points = grid_points(grid)
@@ -201,17 +177,17 @@ def run_plant_sweep(
     if progress:
         print(f"plant sweep: {len(points)} grid points x {command.shape[0]} samples, one vmapped rollout", flush=True)
     ts = time.perf_counter()
-    channels = (*sata._OUTPUTS, "force_true")
+    channels = (*gloves.SATA.sensor_channels, "force_true")
     r = simulate_points(points, command, int(plant.get("seed", 0)), mesh, channels=channels)
     sim_s = time.perf_counter() - ts
     pieces = []
     for j, p in enumerate(points):
         k = float(p.get("object_stiffness", float(np.asarray(_default("object_stiffness")))))
         y = np.stack([r["force"][j], np.full(command.shape[0], k, np.float32)], axis=1)
-        pieces.append((Trial(f"p{j}", "test", dict(p)), _sata_inputs(r, j), y))
-    ds = _tendon.assemble(
-        "sata", sata.RATE_HZ, sata.INPUTS, sata.TARGETS, sata.UNITS, pieces, {"source": "plant sweep"}
-    )
+        x = gloves.SATA.trial_channels({c: r[c][j] for c in channels})
+        pieces.append((Trial(f"p{j}", "test", dict(p)), x, y))
+    g = gloves.SATA
+    ds = assemble(g.name, g.rate_hz, g.inputs, g.targets, g.units, pieces, {"source": "plant sweep"})
     pred = predict(run, ds, np.arange(len(points)))
     true_force = np.concatenate([r["force_true"][j] for j in range(len(points))])[pred.ends]
     rows = []
@@ -226,7 +202,7 @@ def run_plant_sweep(
             "mae": m["mae"],
             "mape": m["mape"],
             "rmse_true": M.rmse(yp[:, 0] - true_force[sel]),
-            "peak_force": M._f(np.max(r["force_true"][j])),
+            "peak_force": _finite(np.max(r["force_true"][j])),
         }
         if "stiffness" in pred.target_names:
             s = pred.target_names.index("stiffness")
@@ -271,15 +247,16 @@ def run_plant_sweep(
 
 
 def _default(name: str):
-    from jaxglove.plant import glove
-
     return getattr(glove.default_params("sata"), name)
+
+
+def _finite(v) -> float | None:
+    v = float(v)
+    return v if math.isfinite(v) else None
 
 
 def plot_heatmap(res: dict, path: Path) -> None:
     """RMSE over the first two grid axes (mean over the others); a line for a one-axis grid."""
-    from jaxglove.data.protocols import sata
-
     plt = pyplot()
 
     keys = list(res["grid"])

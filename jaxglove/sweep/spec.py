@@ -26,7 +26,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from jaxglove.config import CONFIG_DIR, ConfigError, apply_overrides, read_toml
+from jaxglove.config import CONFIG_DIR, ConfigError, apply_overrides, config_file, read_toml
 
 MODES = ("grid", "zip")
 REPO_DIR = CONFIG_DIR.parent
@@ -166,6 +166,6 @@ def from_document(doc: Mapping[str, Any], path: Path | None = None, _depth: int 
 
 
 def load_spec(path: str | Path) -> SweepSpec:
-    """Reads a sweep config file (`from_document`)."""
-    path = Path(path)
+    """Reads a sweep config file, or a shipped one by name (``quick_seeds``; `from_document`)."""
+    path = config_file(path, "sweeps")
     return from_document(read_toml(path), path)

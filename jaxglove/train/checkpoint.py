@@ -33,11 +33,14 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+import orbax.checkpoint as ocp
+from orbax.checkpoint import checkpoint_managers as cm
 
 from jaxglove import __version__
 from jaxglove.data.windows import Normalizer
 from jaxglove.errors import JaxgloveError
 from jaxglove.train.config import RESUMABLE_CHANGES, TrainConfig, config_differences, config_from_dict, write_config
+from jaxglove.train.setup import optimizer, window_of
 
 RUN_FORMAT = "jaxglove-run"
 RUN_FORMAT_VERSION = 1
@@ -54,9 +57,6 @@ def _quiet_orbax():
 
 
 def _manager(directory: Path, read_only: bool = False):
-    import orbax.checkpoint as ocp
-    from orbax.checkpoint import checkpoint_managers as cm
-
     _quiet_orbax()
     policy = cm.AnyPreservationPolicy(
         [cm.LatestN(n=1), cm.BestN(get_metric_fn=lambda m: m["val_loss"], reverse=True, n=1)]
@@ -133,8 +133,6 @@ def _abstract(tree: Any) -> Any:
 
 
 def _restore(mngr, step: int, template: dict | None, run_dir: Path) -> tuple[dict, dict]:
-    import orbax.checkpoint as ocp
-
     try:
         state_args = (
             ocp.args.StandardRestore(_abstract(template)) if template is not None else ocp.args.StandardRestore()
@@ -201,8 +199,6 @@ class RunWriter:
             "normalizer": normalizer.to_dict(),
             "dataset": dataset_info,
         }
-        from jaxglove.train.loop import window_of
-
         self.info["window"] = window_of(cfg.build_model())
         exists = self.run_dir.exists() and (not self.run_dir.is_dir() or any(self.run_dir.iterdir()))
         if exists:
@@ -267,8 +263,6 @@ class RunWriter:
 
     def save(self, epoch: int, params: Any, opt_state: Any, key: jax.Array, rec: dict) -> None:
         """Saves a full training state as checkpoint ``epoch``."""
-        import orbax.checkpoint as ocp
-
         state = {
             "params": params,
             "opt_state": opt_state,
@@ -288,8 +282,6 @@ class RunWriter:
 
     def save_fitted(self, params: Any, rec: dict) -> None:
         """Saves the parameters of a fitted (non-gradient) model as epoch 0."""
-        import orbax.checkpoint as ocp
-
         if _params_are_arrays(params):
             state = {"params": params, "epoch": jnp.asarray(0, jnp.int32)}
         else:  # e.g. a scikit-learn forest: pickled beside the checkpoint (trusted, self-written file)
@@ -360,8 +352,6 @@ def restore_params(run_dir: Path, model, which: str = "best") -> tuple[Any, dict
             raise CheckpointError(f"{run_dir}: the run has no complete checkpoint")
         step = mngr.best_step() if which == "best" else mngr.latest_step()
         if model.trainable:
-            from jaxglove.train.loop import optimizer
-
             cfg = read_run_config(run_dir)
             params = model.init(jax.random.key(0))
             opt = optimizer(cfg.learning_rate, cfg.weight_decay).init(params)

@@ -14,7 +14,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from jaxglove.config import ConfigError, apply_overrides, dumps_toml, from_dict, read_toml, to_dict
+from jaxglove.config import ConfigError, apply_overrides, config_file, dumps_toml, from_dict, read_toml, to_dict
+from jaxglove.nn import get_model, model_config_class
 
 # Keys that may change between a run and its ``--resume`` (everything else must match exactly).
 RESUMABLE_CHANGES = ("epochs", "learning_rate", "checkpoint_every", "eval_batch_size")
@@ -89,8 +90,6 @@ class TrainConfig:
 
     def build_model(self):
         """The `jaxglove.nn.Model` this config describes."""
-        from jaxglove.nn import get_model
-
         return get_model(self.model_name, **self.model_overrides())
 
     def to_dict(self) -> dict:
@@ -111,8 +110,6 @@ def resolve_model_table(table: Any) -> dict:
     name = table.pop("name")
     if not isinstance(name, str):
         raise ConfigError(f"model.name: expected a string, got {name!r}")
-    from jaxglove.nn import model_config_class
-
     cls = model_config_class(name)
     cfg = from_dict(cls, table, prefix="model.")
     return {"name": name, **to_dict(cfg)}
@@ -129,7 +126,7 @@ def load_config(
     """Reads ``path`` (or starts from ``base``), applies ``--set`` overrides, returns the config.
 
     Args:
-      path: a TOML training config (``configs/<model>.toml``).
+      path: a TOML training config, or the name of a shipped one (``sata_lstm``, `config_file`).
       overrides: ``key=value`` strings with dotted keys (``model.hidden_size=64``).
       base: a parsed config used instead of ``path`` (e.g. a run's saved ``config.json``).
 
@@ -137,7 +134,7 @@ def load_config(
       ConfigError: missing or malformed file, unknown key, bad value.
     """
     if path is not None:
-        data = read_toml(path)
+        data = read_toml(config_file(path))
     elif base is not None:
         data = dict(base)
     else:

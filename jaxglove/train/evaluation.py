@@ -23,7 +23,8 @@ from jaxglove.errors import JaxgloveError
 from jaxglove.train import metrics as M
 from jaxglove.train.checkpoint import read_run_config, read_run_json, restore_params
 from jaxglove.train.config import TrainConfig
-from jaxglove.train.loop import predict_numpy, select_channels
+from jaxglove.train.loop import predict_numpy
+from jaxglove.train.setup import select_channels
 
 WORST_TRIALS = 5
 BENDING_CHANNEL = "flex_bending"  # the BT paper's x^(7): sheath bending of the flexion wire

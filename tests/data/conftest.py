@@ -56,23 +56,42 @@ def bt_small():
     return hand_built("bt", lengths=(40, 44))
 
 
-@pytest.fixture(scope="session")
-def sata_real(tmp_path_factory):
-    """The quick SATA protocol for O1 (softest) and O7 (rigid) on the real MJX plant, simulated once
-    per session through the CLI and loaded back from disk (16 trials; the MJX compile dominates)."""
+#: The quick SATA protocol of ``sata_real``: O1 (softest) and O7 (rigid), seed 0.
+SATA_REAL_ARGV = ("simulate", "sata", "--quick", "--objects", "O1,O7", "--seed", "0", "--quiet")
+
+
+def simulate_sata_real(out):
+    """`SATA_REAL_ARGV` through the CLI into ``out`` on the real MJX plant, with one vmapped chunk
+    (16 trials) instead of two: 4 train, 2 test, 2 repeat per object during this run only (the quick
+    protocol's first trials: draws depend on the trial index, not the count)."""
     from jaxglove.cli import main
-    from jaxglove.data import load
     from jaxglove.data.protocols import sata
 
-    out = tmp_path_factory.mktemp("sata_real") / "ds"
-    # One vmapped chunk (16 trials) instead of two: 4 train, 2 test, 2 repeat per object during this
-    # run only (the quick protocol's first trials: draws depend on the trial index, not the count).
     saved = dict(sata.COUNTS)
     sata.COUNTS.update(train=(80, 4), test=(20, 2), repeat=(20, 2))
     try:
-        argv = ["simulate", "sata", "--quick", "--objects", "O1,O7", "--seed", "0", "--quiet", "--out", str(out)]
-        assert main(argv) == 0
+        assert main([*SATA_REAL_ARGV, "--out", str(out)]) == 0
     finally:
         sata.COUNTS.clear()
         sata.COUNTS.update(saved)
-    return load(out)
+    return out
+
+
+@pytest.fixture
+def sata_real_simulate():
+    """`simulate_sata_real` (for a second run of the same protocol)."""
+    return simulate_sata_real
+
+
+@pytest.fixture(scope="session")
+def sata_real_dir(tmp_path_factory):
+    """The directory of `simulate_sata_real`, simulated once per session (the MJX compile dominates)."""
+    return simulate_sata_real(tmp_path_factory.mktemp("sata_real") / "ds")
+
+
+@pytest.fixture(scope="session")
+def sata_real(sata_real_dir):
+    """The quick SATA protocol for O1 (softest) and O7 (rigid) on the real MJX plant, loaded from disk."""
+    from jaxglove.data import load
+
+    return load(sata_real_dir)

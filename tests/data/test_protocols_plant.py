@@ -19,9 +19,17 @@ def _peaks(ds, channel, split=None, objects=None):
 
 
 def test_rigid_stand_in_is_the_plants():
-    from jaxglove.plant import objects
+    from jaxglove import control, gloves
 
-    assert sata.RIGID_STIFFNESS == objects.RIGID_STIFFNESS
+    k = float(control.object_params("sata", "O7").object_stiffness)
+    assert k == sata.RIGID_STIFFNESS == sata.OBJECTS["O7"]["contact_stiffness"] == gloves.RIGID_STIFFNESS
+
+
+def test_same_seed_same_bytes_on_the_real_plant(sata_real_dir, sata_real_simulate, tmp_path):
+    # The CLI on the MJX plant again (compiled already): the same seed writes the same files.
+    again = sata_real_simulate(tmp_path / "again")
+    for name in ("dataset.json", "arrays.npz"):
+        assert (again / name).read_bytes() == (sata_real_dir / name).read_bytes(), name
 
 
 def test_sata_quick_dataset_layout(sata_real):

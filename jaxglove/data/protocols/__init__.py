@@ -1,8 +1,8 @@
 """The papers' data-collection protocols, simulated on jaxglove's plants.
 
-Each protocol is a module ``jaxglove.data.protocols.<name>`` exposing ``INPUTS`` and ``TARGETS``
-(channel names in column order), ``UNITS`` (channel -> SI unit), ``RATE_HZ``, ``WINDOW`` (the paper's
-window length ``T`` in samples) and::
+Each protocol is a module ``jaxglove.data.protocols.<name>`` exposing ``GLOVE`` (its
+`jaxglove.gloves.Glove`: channels, units, rate, window, objects) with the aliases ``INPUTS``,
+``TARGETS``, ``UNITS``, ``RATE_HZ``, ``WINDOW``, and::
 
     simulate(seed=0, quick=False, objects=None, plant_overrides=None, progress=False) -> Dataset
 
@@ -18,13 +18,11 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
+from jaxglove import gloves
+from jaxglove.data.protocols._tendon import assemble
 from jaxglove.errors import JaxgloveError
 
-PROTOCOLS = ("sata", "bt", "sgpn")
-
-# Fallbacks for protocol modules that do not define RATE_HZ / WINDOW themselves.
-_DEFAULT_RATE_HZ = {"sata": 100.0, "bt": 80.0, "sgpn": 20.0}
-_DEFAULT_WINDOW = {"sata": 40, "bt": 40, "sgpn": 1}
+PROTOCOLS = gloves.NAMES
 
 
 def get_protocol(name: str) -> ModuleType:
@@ -45,13 +43,13 @@ def get_protocol(name: str) -> ModuleType:
 
 
 def rate_hz(name: str) -> float:
-    """The protocol's sampling rate (Hz): the module's ``RATE_HZ`` or the paper's value."""
-    return float(getattr(get_protocol(name), "RATE_HZ", _DEFAULT_RATE_HZ[name]))
+    """The protocol's sampling rate (Hz, `jaxglove.gloves.Glove.rate_hz`)."""
+    return float(gloves.get(name).rate_hz)
 
 
 def default_window(name: str) -> int:
-    """The protocol's window length ``T`` (samples): the module's ``WINDOW`` or the paper's value."""
-    return int(getattr(get_protocol(name), "WINDOW", _DEFAULT_WINDOW[name]))
+    """The protocol's window length ``T`` (samples, `jaxglove.gloves.Glove.window`)."""
+    return int(gloves.get(name).window)
 
 
-__all__ = ["PROTOCOLS", "default_window", "get_protocol", "rate_hz"]
+__all__ = ["PROTOCOLS", "assemble", "default_window", "get_protocol", "rate_hz"]

@@ -1,8 +1,4 @@
-"""Shared machinery of the tendon-glove protocols (``sata``, ``bt``): parameters, keys, batched runs.
-
-Heavy imports (jax, the MJX plant) happen inside the functions, so that importing a protocol module
-for its channel names (``jaxglove data import``) stays light.
-"""
+"""Shared machinery of the tendon-glove protocols (``sata``, ``bt``): parameters, keys, batched runs."""
 
 from __future__ import annotations
 
@@ -10,9 +6,14 @@ import functools
 import math
 from collections.abc import Mapping, Sequence
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+from tqdm import tqdm
 
+from jaxglove.data.dataset import Dataset
 from jaxglove.errors import JaxgloveError
+from jaxglove.plant import glove
 
 #: Trials per vmapped call of the plant; a fixed size, so that the simulation compiles once.
 CHUNK = 16
@@ -52,8 +53,6 @@ def plant_params(variant: str, overrides: Mapping[str, float] | None, protected:
     Raises:
       JaxgloveError: unknown name, value outside the documented bounds, or a protected name.
     """
-    from jaxglove.plant import glove
-
     overrides = dict(overrides or {})
     for name, value in overrides.items():
         if name not in glove.PARAMS:
@@ -71,8 +70,6 @@ def plant_params(variant: str, overrides: Mapping[str, float] | None, protected:
 
 def param_values(params) -> dict[str, float]:
     """Every plant parameter as a Python float, in ``PARAMS`` order (for ``dataset.json``)."""
-    from jaxglove.plant import glove
-
     return {name: float(np.asarray(getattr(params, name))) for name in glove.PARAMS}
 
 
@@ -81,8 +78,6 @@ _DRAW_BLOCK = 128  # trials per draw call: one fixed shape, so the draws compile
 
 @functools.cache
 def _draw_fn():
-    import jax
-
     def draw(seed, split_code, object_code, start):
         base = jax.random.fold_in(jax.random.fold_in(jax.random.key(seed), split_code), object_code)
         keys = jax.vmap(lambda i: jax.random.fold_in(base, i))(
@@ -107,9 +102,6 @@ def trial_draws(seed: int, split: str, object_code: int, n: int):
       for the plant's sensor noise, and
       standard-normal and U(0, 1) draws for the protocol's own choices.
     """
-    import jax
-    import jax.numpy as jnp
-
     fn = _draw_fn()
     blocks = [
         fn(int(seed), SPLIT_CODES[split], int(object_code), jnp.uint32(s)) for s in range(0, max(n, 1), _DRAW_BLOCK)
@@ -122,10 +114,6 @@ def trial_draws(seed: int, split: str, object_code: int, n: int):
 
 @functools.cache
 def _batched_simulate(variant: str, rate_hz: float):
-    import jax
-
-    from jaxglove.plant import glove
-
     def one(params, command, theta, key_data):
         key = jax.random.wrap_key_data(key_data)
         return glove.simulate(variant, params, command, theta, key, rate_hz=rate_hz)
@@ -162,10 +150,6 @@ def run_batched(
     Returns:
       channel -> ``[B, S]`` float32 numpy arrays.
     """
-    from tqdm import tqdm
-
-    from jaxglove.plant import glove
-
     unknown = [k for k in per_trial if k not in glove.PARAMS]
     if unknown:  # pragma: no cover - guards against plant API drift
         raise JaxgloveError(f"plant has no parameter(s) {', '.join(unknown)} that the protocol sets per trial")
@@ -202,8 +186,6 @@ def perturb(params, seed: int, table):
     Returns:
       ``(params, changed)``: the new parameters and name -> new value (float).
     """
-    from jaxglove.plant import glove
-
     _, normal, uniform = trial_draws(seed, "reassembly", 0, len(table))
     changed = {}
     for j, (name, (how, s)) in enumerate(table.items()):
@@ -221,21 +203,12 @@ def perturb(params, seed: int, table):
     return params.replace(**{k: np.float32(v) for k, v in changed.items()}), changed
 
 
-def diff0(a: np.ndarray) -> np.ndarray:
-    """Difference to the previous sample along the last axis, the first sample 0 (same unit)."""
-    d = np.zeros_like(a)
-    d[..., 1:] = a[..., 1:] - a[..., :-1]
-    return d
-
-
 def assemble(protocol, rate_hz, inputs, targets, units, pieces, meta):
     """Concatenates per-trial arrays into a ``Dataset``.
 
     Args:
       pieces: list of ``(Trial, x [S_i, F], y [S_i, Y])`` in trial order.
     """
-    from jaxglove.data.dataset import Dataset
-
     lengths = np.array([p[1].shape[0] for p in pieces], np.int64)
     time = np.concatenate([np.arange(n, dtype=np.float64) / rate_hz for n in lengths])
     return Dataset(

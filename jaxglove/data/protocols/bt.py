@@ -32,12 +32,12 @@ Metadata per trial: ``size`` (m), ``theta`` (rad, the flexion sheath's mean bend
 
 Channels (BT Sec. III.C.1, x^(1)..x^(8)): ``grasp_state`` (1 while grasping, from the start of the
 flexion command until the release starts; 0 otherwise), ``moving_state`` (1 while the commanded
-position changes, 0 while it is static), ``cmd_position`` (m, commanded flexion actuator position),
+position changes by more than 1.6 mm/s, `jaxglove.gloves.moving_state`), ``cmd_position`` (m, commanded flexion actuator position),
 ``position`` (m, flexion potentiometer), ``flex_tension``, ``ext_tension`` (N, load cells),
 ``flex_bending``, ``ext_bending`` (rad, BoA sensors); target ``force`` (N, dynamometer).
 
 References:
-  BT paper (``/work/shared/papers/001_1d04d81f1a3c140f.txt``): Sec. III.A-B (hardware, data
+  BT-LSTM paper: Sec. III.A-B (hardware, data
   collection), Sec. III.C.1 (inputs), Sec. IV.E (dynamic bending), Sec. IV.F (repeatability).
 """
 
@@ -47,34 +47,20 @@ import math
 
 import numpy as np
 
-INPUTS = (
-    "grasp_state",
-    "moving_state",
-    "cmd_position",
-    "position",
-    "flex_tension",
-    "ext_tension",
-    "flex_bending",
-    "ext_bending",
-)
-TARGETS = ("force",)
-UNITS = {
-    "grasp_state": "1",
-    "moving_state": "1",
-    "cmd_position": "m",
-    "position": "m",
-    "flex_tension": "N",
-    "ext_tension": "N",
-    "flex_bending": "rad",
-    "ext_bending": "rad",
-    "force": "N",
-}
-RATE_HZ = 80.0
-WINDOW = 40
-VARIANT = "bt"
+from jaxglove import gloves
+from jaxglove.data.dataset import Trial
+from jaxglove.data.protocols import _tendon
+
+GLOVE = gloves.BT
+INPUTS = GLOVE.inputs
+TARGETS = GLOVE.targets
+UNITS = GLOVE.units
+RATE_HZ = GLOVE.rate_hz
+WINDOW = GLOVE.window
+VARIANT = GLOVE.name
 
 #: Dynamometer sizes (BT Sec. III.A.1): distance between thumb and index finger (m).
-OBJECTS = {f"S{i + 1}": {"size": s, "spacers": i} for i, s in enumerate((0.068, 0.073, 0.078, 0.083, 0.088))}
+OBJECTS = GLOVE.objects
 
 #: Trials per size: split -> (full, quick).
 COUNTS = {"train": (40, 8), "test": (10, 3), "dynamic": (10, 2), "repeat": (10, 2)}
@@ -85,25 +71,16 @@ CALIBRATION_END_POINTS = (0.015, 0.075)
 END_POINT_LIMITS = (0.01, 0.08)
 CALIBRATION_THETA = math.pi  # rad, the middle of the 0-360 deg relocation range
 CALIBRATION_CHUNKS = 2  # vmapped chunks of calibration grasps (6 end-points per size for 5 sizes)
-EXT_RATIO = 0.8  # extension wire pushed out per metre of flexion wire
+EXT_RATIO = GLOVE.ext_ratio
 START_S, HOLD_S, RELEASE_S, REST_S = 0.2, 0.5, 1.5, 0.3
 RAMP_S = (1.5, 2.5)  # ramp to the end-point; grasp = ramp + hold = 2.0-3.0 s (BT Sec. III.B)
 THETA_RANGE = (0.0, 2.0 * math.pi)
 EXT_THETA_STD = 0.2
 DYNAMIC = {"theta0": (2.0, 4.3), "amplitude": (0.8, 1.9), "frequency": (0.25, 0.8)}
 
-REPEAT_PERTURBATION = {
-    "theta_offset": ("add", 0.1),
-    "flex_slack": ("add", 0.001),
-    "ext_slack": ("add", 0.001),
-    "flex_tension_offset": ("add", 0.3),
-    "ext_tension_offset": ("add", 0.3),
-    "flex_tension_gain": ("mul", 0.03),
-    "ext_tension_gain": ("mul", 0.03),
-    "force_offset": ("add", 0.1),
-}
+REPEAT_PERTURBATION = GLOVE.repeat_perturbation
 _PROTECTED = {"object_span": "the dynamometer size; choose sizes with --objects"}
-_OUTPUTS = ("position", "flex_tension", "ext_tension", "flex_bending", "ext_bending", "force")
+OUTPUTS = GLOVE.sensor_channels
 
 
 def trial_length(quick: bool = False) -> int:
@@ -111,8 +88,8 @@ def trial_length(quick: bool = False) -> int:
     return int(round((START_S + RAMP_S[1] + HOLD_S + RELEASE_S + REST_S) * RATE_HZ))
 
 
-def command_profile(end_point: float, ramp_s: float, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """Flexion command of one trial and its state channels.
+def command_profile(end_point: float, ramp_s: float, n: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Flexion command of one trial and its grasping state.
 
     Args:
       end_point: flexion end-point (m of wire).
@@ -120,8 +97,9 @@ def command_profile(end_point: float, ramp_s: float, n: int) -> tuple[np.ndarray
       n: samples to generate (>= the trial's length).
 
     Returns:
-      ``(command [n, 2] m, grasp_state [n], moving_state [n], length)``: drive targets (flexion,
-      extension), the two state channels, and the trial's own length in samples.
+      ``(command [n, 2] m, grasp_state [n], length)``: drive targets (flexion, extension), the
+      grasping state (the movement state follows from the command, `jaxglove.gloves.moving_state`),
+      and the trial's own length in samples.
     """
     t = np.arange(n) / RATE_HZ
     t_hold = START_S + ramp_s
@@ -136,9 +114,8 @@ def command_profile(end_point: float, ramp_s: float, n: int) -> tuple[np.ndarray
     flex = end_point * profile
     command = np.stack([flex, -EXT_RATIO * flex], axis=1)
     grasp = ((t >= START_S) & (t < t_rel)).astype(np.float32)
-    moving = (((t > START_S) & (t < t_hold)) | ((t > t_rel) & (t < t_end))).astype(np.float32)
     length = int(round((t_end + REST_S) * RATE_HZ))
-    return command.astype(np.float32), grasp, moving, min(length, n)
+    return command.astype(np.float32), grasp, min(length, n)
 
 
 def calibrate_end_points(params, names, progress: bool = False) -> dict[str, tuple[float, float]]:
@@ -162,8 +139,6 @@ def calibrate_end_points(params, names, progress: bool = False) -> dict[str, tup
       randomly assigned with uniform distribution in order for the output fingertip forces to have
       the values between 5 to 16 Newtons during firm grasp".
     """
-    from jaxglove.data.protocols import _tendon
-
     per = max(3, CALIBRATION_CHUNKS * _tendon.CHUNK // len(names))
     grid = np.linspace(CALIBRATION_END_POINTS[0], CALIBRATION_END_POINTS[1], per)
     n_max = trial_length()
@@ -212,9 +187,6 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
     References:
       BT paper, Sec. III.B (protocol), Sec. IV.E (dynamic bending), Sec. IV.F (repeatability).
     """
-    from jaxglove.data.dataset import Trial
-    from jaxglove.data.protocols import _tendon
-
     names = _tendon.select_objects(tuple(OBJECTS), objects, "bt")
     base = _tendon.plant_params(VARIANT, plant_overrides, _PROTECTED)
     _, repeat_changed = _tendon.perturb(base, seed, REPEAT_PERTURBATION)
@@ -232,7 +204,7 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
             lo, hi = ranges[obj]
             end_point = lo + (hi - lo) * u[i, 0]
             ramp_s = RAMP_S[0] + (RAMP_S[1] - RAMP_S[0]) * u[i, 0]
-            command, grasp, moving, length = command_profile(end_point, ramp_s, n_max)
+            command, grasp, length = command_profile(end_point, ramp_s, n_max)
             meta = {"size": OBJECTS[obj]["size"], "end_point": float(np.float32(end_point)), "grasp_s": ramp_s + HOLD_S}
             if split == "dynamic":
                 th0 = DYNAMIC["theta0"][0] + (DYNAMIC["theta0"][1] - DYNAMIC["theta0"][0]) * u[i, 1]
@@ -255,7 +227,6 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
                     key=keys[i],
                     command=command,
                     grasp=grasp,
-                    moving=moving,
                     length=length,
                     theta=np.stack([flex_th, ext_th], axis=1).astype(np.float32),
                     meta=meta,
@@ -279,28 +250,16 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
         np.stack([sp["command"] for sp in specs]),
         np.stack([sp["theta"] for sp in specs]),
         np.stack([sp["key"] for sp in specs]),
-        _OUTPUTS,
+        OUTPUTS,
         progress=progress,
         desc="bt",
     )
-    results = {j: {c: out[c][j] for c in _OUTPUTS} for j in range(len(specs))}
+    results = {j: {c: out[c][j] for c in OUTPUTS} for j in range(len(specs))}
 
     pieces = []
     for j, s in enumerate(specs):
         r, m = results[j], s["length"]
-        x = np.stack(
-            [
-                s["grasp"],
-                s["moving"],
-                s["command"][:, 0],
-                r["position"],
-                r["flex_tension"],
-                r["ext_tension"],
-                r["flex_bending"],
-                r["ext_bending"],
-            ],
-            axis=1,
-        )[:m]
+        x = GLOVE.trial_channels(r, s["command"], s["grasp"])[:m]
         y = r["force"][:m, None]
         pieces.append((Trial(s["obj"], s["split"], s["meta"]), x, y))
 

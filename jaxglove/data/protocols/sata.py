@@ -31,7 +31,7 @@ Splits and counts (full / ``quick``):
   ``meta["repeat_plant"]``.
 
 Per trial: the object's stiffness is drawn from N(mean, std) of Table I. O7 (rigid PLA) is simulated
-with the plant's rigid contact stiffness ``jaxglove.plant.objects.RIGID_STIFFNESS`` (std 0) but
+with the plant's rigid contact stiffness ``jaxglove.gloves.RIGID_STIFFNESS`` (std 0) but
 labelled ``RIGID_LABEL`` (5000 N/m) in the ``stiffness`` target: Table I gives no number ("Rigid"),
 and 2.5x the stiffest silicone keeps O7 the stiffest class without squeezing O1-O6 into a fraction
 of the normalised target's spread. Variability the actuator side does not observe (the real
@@ -51,110 +51,33 @@ flexion motor), ``d_encoder`` (m), ``d_current`` (A) (differences to the previou
 sample 0); targets ``force`` (FSR reading, N) and ``stiffness`` (N/m, the trial's object).
 
 References:
-  SATA paper (``/work/shared/papers/000_d6e51ae69b60506f.txt``): Sec. III.A-B, Table I (objects),
+  SATA-LSTM paper: Sec. III.A-B, Table I (objects),
   Table II (inputs), Sec. IV.E (daily objects), Sec. IV.F (repeatability).
 """
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 
-INPUTS = ("ext_tension_middle", "ext_tension_index", "flex_tension", "encoder", "current", "d_encoder", "d_current")
-TARGETS = ("force", "stiffness")
-UNITS = {
-    "ext_tension_middle": "N",
-    "ext_tension_index": "N",
-    "flex_tension": "N",
-    "encoder": "m",
-    "current": "A",
-    "d_encoder": "m",
-    "d_current": "A",
-    "force": "N",
-    "stiffness": "N/m",
-}
-RATE_HZ = 100.0
-WINDOW = 40
-VARIANT = "sata"
+from jaxglove import gloves
+from jaxglove.data.dataset import Trial
+from jaxglove.data.protocols import _tendon
+from jaxglove.plant import drives
 
-#: Rigid PLA stand-in (N/m): the plant's contact stiffness of O7; = ``jaxglove.plant.objects.RIGID_STIFFNESS``
-#: (checked in the tests).
-RIGID_STIFFNESS = 2.0e4
-#: The ``stiffness`` *label* (target) of the rigid O7 (N/m). SATA Table I gives no number for O7
-#: ("Rigid"); a label of ~2.5x the stiffest silicone (O6, 1967 N/m) keeps O7 the stiffest class while
-#: leaving O1-O6 spread over ~1 std of the normalised target (with 2e4 they share ~0.2 std and the
-#: stiffness heads learn little beyond "rigid or not"). The plant still uses ``RIGID_STIFFNESS``.
-RIGID_LABEL = 5.0e3
-
-#: Objects: SATA Table I (5 cm x 10 cm cylinders) and the daily objects of Sec. IV.E.
-#: stiffness mean / std in N/m; diameter in m (the object span between thumb guard and fingertips).
-OBJECTS = {
-    "O1": {
-        "material": "Ecoflex-0030",
-        "stiffness_mean": 567.0,
-        "stiffness_std": 17.0,
-        "rigid": False,
-        "diameter": 0.05,
-    },
-    "O2": {
-        "material": "Ecoflex-0050",
-        "stiffness_mean": 683.0,
-        "stiffness_std": 15.0,
-        "rigid": False,
-        "diameter": 0.05,
-    },
-    "O3": {
-        "material": "Ecoflex-0030 : Dragonskin 10 = 1:1",
-        "stiffness_mean": 950.0,
-        "stiffness_std": 19.0,
-        "rigid": False,
-        "diameter": 0.05,
-    },
-    "O4": {
-        "material": "Ecoflex-0030 : Dragonskin 10 = 1:3",
-        "stiffness_mean": 1433.0,
-        "stiffness_std": 33.0,
-        "rigid": False,
-        "diameter": 0.05,
-    },
-    "O5": {
-        "material": "Ecoflex-0030 : Dragonskin 10 = 1:6",
-        "stiffness_mean": 1733.0,
-        "stiffness_std": 21.0,
-        "rigid": False,
-        "diameter": 0.05,
-    },
-    "O6": {
-        "material": "Dragonskin 10",
-        "stiffness_mean": 1967.0,
-        "stiffness_std": 15.0,
-        "rigid": False,
-        "diameter": 0.05,
-    },
-    "O7": {
-        "material": "3D-printed PLA",
-        "stiffness_mean": RIGID_LABEL,
-        "stiffness_std": 0.0,
-        "rigid": True,
-        "diameter": 0.05,
-        "contact_stiffness": RIGID_STIFFNESS,
-    },
-    "letter_cup": {
-        "material": "paper letter cup",
-        "stiffness_mean": 1215.0,
-        "stiffness_std": 24.0,
-        "rigid": False,
-        "diameter": 0.05,
-    },
-    "tennis_ball": {
-        "material": "tennis ball",
-        "stiffness_mean": 4130.0,
-        "stiffness_std": 65.0,
-        "rigid": False,
-        "diameter": 0.05,
-    },
-}
-MAIN_OBJECTS = ("O1", "O2", "O3", "O4", "O5", "O6", "O7")
-DAILY_OBJECTS = ("letter_cup", "tennis_ball")
+GLOVE = gloves.SATA
+INPUTS = GLOVE.inputs
+TARGETS = GLOVE.targets
+UNITS = GLOVE.units
+RATE_HZ = GLOVE.rate_hz
+WINDOW = GLOVE.window
+VARIANT = GLOVE.name
+RIGID_STIFFNESS = gloves.RIGID_STIFFNESS
+RIGID_LABEL = gloves.RIGID_LABEL
+#: Objects: SATA Table I and the daily objects of Sec. IV.E (`jaxglove.gloves.SATA`).
+OBJECTS = GLOVE.objects
+MAIN_OBJECTS = GLOVE.main_objects
+DAILY_OBJECTS = tuple(o for o in OBJECTS if o not in MAIN_OBJECTS)
 
 #: Trials per object: split -> (full, quick).
 COUNTS = {"train": (80, 10), "test": (20, 3), "daily": (20, 3), "repeat": (20, 3)}
@@ -163,8 +86,8 @@ TIMING = {
     False: {"start_s": 0.2, "grasp_s": 1.5, "hold_s": 1.5, "release_s": 1.5, "rest_s": 0.5},
     True: {"start_s": 0.2, "grasp_s": 1.5, "hold_s": 0.8, "release_s": 1.5, "rest_s": 0.3},
 }
-PULL = 0.094  # m of flexion wire (SATA Sec. III.B.2: "about 9.4 cm")
-EXT_RELEASE = 0.02  # m of extension wire released ("slightly release")
+PULL = gloves.SATA_PULL
+EXT_RELEASE = gloves.SATA_EXT_RELEASE
 PLACEMENT_STD = 0.001  # m, object placement jitter along the grasp direction (cylinder against the guard)
 #: Relative std of the wearer's passive finger stiffness per trial (``hand_stiffness`` x (1 + N(0, s))):
 #: SATA Sec. III.B.2 has one user, seated, keeping a relaxed hand, so only small changes of muscle tone
@@ -172,21 +95,12 @@ PLACEMENT_STD = 0.001  # m, object placement jitter along the grasp direction (c
 HAND_STIFFNESS_REL_STD = 0.05
 
 #: The reassembled system of the ``repeat`` split: name -> ("add" | "mul", std or half-width).
-REPEAT_PERTURBATION = {
-    "theta_offset": ("add", 0.15),
-    "flex_slack": ("add", 0.002),
-    "ext_slack": ("add", 0.001),
-    "flex_tension_offset": ("add", 0.3),
-    "ext_tension_offset": ("add", 0.3),
-    "flex_tension_gain": ("mul", 0.03),
-    "ext_tension_gain": ("mul", 0.03),
-    "force_offset": ("add", 0.1),
-}
+REPEAT_PERTURBATION = GLOVE.repeat_perturbation
 _PROTECTED = {
     "object_stiffness": "drawn per trial from the objects' stiffness; choose objects with --objects",
     "object_span": "the objects' diameter with a placement jitter",
 }
-_OUTPUTS = ("ext_tension_middle", "ext_tension_index", "flex_tension", "encoder", "current", "force")
+OUTPUTS = GLOVE.sensor_channels
 
 
 def _trial_plan(objects, quick):
@@ -218,12 +132,6 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
     References:
       SATA paper, Sec. III.B.2 (protocol), Table I (stiffness), Sec. IV.E-F (daily, repeat).
     """
-    import jax
-
-    from jaxglove.data.dataset import Trial
-    from jaxglove.data.protocols import _tendon
-    from jaxglove.plant import drives
-
     names = _tendon.select_objects(tuple(OBJECTS), objects, "sata")
     base = _tendon.plant_params(VARIANT, plant_overrides, _PROTECTED)
     _, repeat_changed = _tendon.perturb(base, seed, REPEAT_PERTURBATION)
@@ -281,29 +189,18 @@ def simulate(seed: int = 0, quick: bool = False, objects=None, plant_overrides=N
         np.broadcast_to(command, (b,) + command.shape),
         np.zeros((b, n_samples, 2), np.float32),
         np.stack([t[3] for t in trials]),
-        _OUTPUTS,
+        OUTPUTS,
         progress=progress,
         desc="sata",
     )
     results = {}
     for j, t in enumerate(trials):
-        results[(t[0], t[1], t[2])] = (t, {c: out[c][j] for c in _OUTPUTS})
+        results[(t[0], t[1], t[2])] = (t, {c: out[c][j] for c in OUTPUTS})
 
     for split, obj, n in plan:
         for i in range(n):
             (_, _, _, _, k, span, info, k_contact, hand), r = results[(split, obj, i)]
-            x = np.stack(
-                [
-                    r["ext_tension_middle"],
-                    r["ext_tension_index"],
-                    r["flex_tension"],
-                    r["encoder"],
-                    r["current"],
-                    _tendon.diff0(r["encoder"]),
-                    _tendon.diff0(r["current"]),
-                ],
-                axis=1,
-            )
+            x = GLOVE.trial_channels(r)
             y = np.stack([r["force"], np.full(n_samples, k, np.float32)], axis=1)
             meta = {
                 "stiffness": k,

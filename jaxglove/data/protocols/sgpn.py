@@ -23,26 +23,26 @@ from collections.abc import Mapping, Sequence
 
 import jax
 import numpy as np
+from tqdm.auto import tqdm
 
+from jaxglove import gloves
 from jaxglove.data.dataset import Dataset, Trial
 from jaxglove.errors import JaxgloveError
+from jaxglove.plant import pneumatic
 
-# Channel names without importing MuJoCo at module import (the simulate CLI imports protocols lazily
-# anyway, but keep the constants cheap). They equal pneumatic.PRESSURE_NAMES / POSITION_NAMES.
-_FINGERS = ("thumb", "index", "middle", "ring", "pinky")
-_POINTS = ("metacarpal", "proximal", "intermediate", "distal", "tip")
-INPUTS = tuple(f"p_{f}" for f in _FINGERS)
+GLOVE = gloves.SGPN
+INPUTS = GLOVE.inputs
 """Measured actuator pressures (Pa): thumb, index, middle, ring, pinky."""
-TARGETS = tuple(f"{f}_{p}_{c}" for f in _FINGERS for p in _POINTS for c in "xyz") + ("palm_x", "palm_y", "palm_z")
+TARGETS = GLOVE.targets
 """The 78 Leap Motion coordinates (m, palm frame), ``jaxglove.plant.pneumatic.POSITION_NAMES``."""
-UNITS = {**{n: "Pa" for n in INPUTS}, **{n: "m" for n in TARGETS}}
-RATE_HZ = 20.0
-WINDOW = 1
+UNITS = GLOVE.units
+RATE_HZ = GLOVE.rate_hz
+WINDOW = GLOVE.window
 """SGPN is a feed-forward network on the current sample."""
 
-OBJECTS = {"grasp": {"description": "free grasp-and-release motion of the gloved hand, no object"}}
-PSI = 6894.757293168361
-PRESSURE_MAX = 13.0 * PSI  # 89.63 kPa
+OBJECTS = GLOVE.objects
+PSI = gloves.PSI
+PRESSURE_MAX = gloves.PRESSURE_MAX
 
 FULL = {"train": (10, 2950), "test": (2, 400)}
 """Full mode: (number of grasps, total samples) per split, the paper's Table 1."""
@@ -176,10 +176,6 @@ def simulate(
     Raises:
       JaxgloveError: unknown object or plant parameter name.
     """
-    from tqdm.auto import tqdm
-
-    from jaxglove.plant import pneumatic
-
     if objects is not None:
         unknown = [o for o in objects if o not in OBJECTS]
         if unknown:
@@ -198,7 +194,7 @@ def simulate(
         padded = np.zeros((PAD_SAMPLES, 5), np.float32)
         padded[:n] = cmd
         out = pneumatic.simulate_jit(params, padded, keys[i])
-        xs.append(np.asarray(out["pressure"][:n], np.float32))
+        xs.append(GLOVE.channels({"pressure": np.asarray(out["pressure"][:n])}, None))
         ys.append(np.asarray(out["positions"][:n], np.float32))
         times.append(np.arange(n, dtype=np.float64) / RATE_HZ)
         counts[split] = counts.get(split, 0) + 1
