@@ -1,4 +1,4 @@
-"""Benchmarks of jaxglove against peer implementations (issue 9).
+"""Benchmarks of jaxglove against peer implementations.
 
 ``python -m benchmarks.run [--suite train,infer,plant,sweep,sysid] [--quick] --json OUT.json``;
 each suite is a module ``benchmarks/<suite>.py`` exposing ``run(quick: bool) -> list[dict]`` of rows

@@ -4,7 +4,7 @@ Row ``sweep_n<N>/lstm``: one epoch of N = 32 members (2 x 100 LSTMs, T = 40, B =
 N = 8, 2 x 32, 16 steps) of a seed x learning-rate sweep. jaxglove: `jaxglove.sweep.models.sweep_fns`
 (the member axis vmapped, traced per-member seed, learning rate and weight decay, each member its own
 normalisation and shuffle), one call per epoch for all members. Peer ``sequential``: the training
-engineer's jitted epoch (`jaxglove.train.loop.make_epoch_fn`, compiled once per member config as
+loop's jitted epoch (`jaxglove.train.loop.make_epoch_fn`, compiled once per member config as
 `jaxglove.train.train` does), called for each member in turn, on the same device, in the same process.
 Both sides donate their buffers; timed in alternation (`benchmarks.common.paired_median`);
 ``ratio = peer_s / jaxglove_s`` is the throughput gain of the sweep. The sweep uses its default
@@ -89,7 +89,7 @@ def _bench(n_members: int, hidden: int, steps: int, repeats: int, width=None) ->
     d_ends = jnp.asarray(ends, jnp.int32)
     sweep_epoch, fns = sweep_epoch_fn(ds, ends, nz, model, seeds, lrs, Hyper, Norm, width)
 
-    # peer: the training engineer's epoch, one member after another (one compile per distinct lr)
+    # peer: the training loop's epoch, one member after another (one compile per distinct lr)
     epoch_fns = {
         float(lr): make_epoch_fn(model, optimizer(float(lr), 1e-5), BATCH, WINDOW, 0.0, (1.0,))
         for lr in set(lrs.tolist())

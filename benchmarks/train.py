@@ -274,7 +274,7 @@ def _library_epoch(model: Any, opt: optax.GradientTransformation) -> Callable | 
 def bench_epoch(model: Any, quick: bool, seed: int = 0) -> dict:
     """The ``epoch/<model>`` row (quick: `QUICK_EPOCH_STEPS` steps extrapolated to the full epoch).
 
-    jaxglove: the training engineer's ``jaxglove.train.loop.make_epoch_fn`` when it exists (one
+    jaxglove: the training loop's ``jaxglove.train.loop.make_epoch_fn`` when it exists (one
     jitted scan over all windows, the last minibatch padded and masked), else `jax_epoch`. Both
     sides run ``ceil(W / B)`` steps, the last one partial on the PyTorch side.
     """
@@ -327,7 +327,7 @@ def bench_epoch(model: Any, quick: bool, seed: int = 0) -> dict:
 
 
 # ------------------------------------------------------------------------ variant: batched custom VJP
-# Benchmark-local variant of jaxglove.nn's LSTM (issue 9 item 3): the batch handled explicitly in
+# Benchmark-local variant of jaxglove.nn's LSTM: the batch handled explicitly in
 # time-major layout [T, B, ...] instead of jax.vmap over unbatched windows, and a hand-written VJP of
 # the recurrence: the forward scan keeps the activated gates, the reverse scan does one
 # [B, 4H] x [4H, H] matmul per step, and dW_hh is one [4H, T*B] x [T*B, H] matmul after the scan.
