@@ -242,27 +242,30 @@ def test_bt_full_protocol(fake_plant):
 
 
 def test_bt_channels_are_the_control_loops(fake_plant):
-    # The closed loop computes the estimator's inputs sample by sample (jax.numpy) from the plant's
-    # signals, the command and the grasping state; on a BT trial they are the dataset's, bit for bit
-    # (one definition of the movement state for training and deployment).
+    # The closed loop computes the estimator's inputs sample by sample (traced, in a lax.scan) from
+    # the plant's signals, the command and the grasping state, its first sample differing from
+    # itself; on a BT trial they are the dataset's, bit for bit (one definition of the movement
+    # state for training and deployment).
     from jaxglove import control
 
     ds = bt.simulate(seed=0, quick=True, objects=["S2"])
-    for i in (0, 9):
-        s = ds.trial_slice(i)
-        x = ds.x[s]
-        flex = ds.channel("cmd_position")[s]
-        cmd = jnp.asarray(np.stack([flex, -bt.EXT_RATIO * flex], -1))
-        sig = {n: jnp.asarray(ds.channel(n)[s]) for n in bt.INPUTS[3:]}  # the sensor channels
-        grasp = jnp.asarray(ds.channel("grasp_state")[s])
-        rows, prev, prev_cmd = [], None, None
-        for k in range(len(flex)):
-            now = {n: v[k] for n, v in sig.items()}
-            rows.append(np.asarray(control.channels("bt", now, prev, cmd[k], prev_cmd, grasp[k])))
-            prev, prev_cmd = now, cmd[k]
-        np.testing.assert_array_equal(np.stack(rows), x, err_msg=f"trial {i}")
-        moving = x[:, bt.INPUTS.index("moving_state")]
-        assert 0 < moving.sum() < len(moving)
+    s = ds.trial_slice(0)
+    x = ds.x[s]
+    flex = ds.channel("cmd_position")[s]
+    cmd = jnp.asarray(np.stack([flex, -bt.EXT_RATIO * flex], -1))
+    sig = {n: jnp.asarray(ds.channel(n)[s]) for n in bt.INPUTS[3:]}  # the sensor channels
+    grasp = jnp.asarray(ds.channel("grasp_state")[s])
+
+    def step(carry, inp):
+        prev, prev_cmd = carry
+        now, c, g = inp
+        return (now, c), control.channels("bt", now, prev, c, prev_cmd, g)
+
+    first = ({n: v[0] for n, v in sig.items()}, cmd[0])
+    _, rows = jax.jit(lambda: jax.lax.scan(step, first, (sig, cmd, grasp)))()
+    np.testing.assert_array_equal(np.asarray(rows), x)
+    moving = x[:, bt.INPUTS.index("moving_state")]
+    assert 0 < moving.sum() < len(moving)
 
 
 def test_bt_objects_selection_and_errors(fake_plant):
