@@ -25,6 +25,13 @@ def add_parser(subparsers) -> None:
         metavar="Y",
         help="leave samples with |y| < Y out of MAPE (default 0.5, in the target's unit)",
     )
+    p.add_argument(
+        "--contact-force",
+        type=float,
+        default=None,
+        metavar="N",
+        help="stiffness errors on the windows whose force target is above N newtons (default 0.2)",
+    )
     p.add_argument("--which", choices=("best", "latest"), default="best", help="checkpoint (default: best)")
     p.set_defaults(func=run)
 
@@ -36,11 +43,17 @@ def _fmt(v, nd=3):
 def run(args: argparse.Namespace) -> int:
     from jaxglove.data import load
     from jaxglove.train import evaluate, load_run
-    from jaxglove.train.metrics import MAPE_MIN_ABS
+    from jaxglove.train.metrics import CONTACT_FORCE_N, MAPE_MIN_ABS
 
     run = load_run(args.run_dir, which=args.which)
     dataset = load(args.data)
-    res = evaluate(run, dataset, args.split, mape_min=MAPE_MIN_ABS if args.mape_min is None else args.mape_min)
+    res = evaluate(
+        run,
+        dataset,
+        args.split,
+        mape_min=MAPE_MIN_ABS if args.mape_min is None else args.mape_min,
+        contact_force=CONTACT_FORCE_N if args.contact_force is None else args.contact_force,
+    )
     if args.json:
         print(json.dumps(res))
         return 0
@@ -53,6 +66,18 @@ def run(args: argparse.Namespace) -> int:
     for name, m in list(res["targets"].items())[1:]:
         if "fingertips" not in res:
             print(f"  {name}: RMSE {_fmt(m['rmse'])}  MAE {_fmt(m['mae'])}  MAPE {_fmt(m['mape'], 1)} %")
+    if "stiffness" in res:
+        st = res["stiffness"]
+        for key, what in (("all", "all windows"), ("in_contact", f"in contact (force > {st['contact_force_n']:g} N)")):
+            b = st[key]
+            print(
+                f"  stiffness, {what}: {b['n']} windows, MAE {_fmt(b['mae'], 1)} N/m ({_fmt(b['mae_pct'], 1)} %), "
+                f"RMSE {_fmt(b['rmse'], 1)} N/m ({_fmt(b['rmse_pct'], 1)} %)"
+            )
+            print(
+                "    per object (MAE %): "
+                + ", ".join(f"{o} {_fmt(v['mae_pct'], 1)}" for o, v in b["per_object"].items())
+            )
     print("  per object (RMSE): " + ", ".join(f"{k} {_fmt(v['rmse'])}" for k, v in res["per_object"].items()))
     if "per_force_range" in res:
         print(

@@ -140,6 +140,7 @@ def evaluate(
     split: str = "test",
     *,
     mape_min: float = M.MAPE_MIN_ABS,
+    contact_force: float = M.CONTACT_FORCE_N,
     worst: int = WORST_TRIALS,
     extremes_k: int = 5000,
 ) -> dict:
@@ -150,6 +151,7 @@ def evaluate(
       dataset: the data.
       split: which split (``test``, ``daily``, ``repeat``, ``dynamic``, ``train``).
       mape_min: samples with ``|y| < mape_min`` are left out of MAPE.
+      contact_force: a window is in contact when its force target at the last sample is above this (N).
       worst: how many worst trials to list.
       extremes_k: windows in the smallest/largest cumulative bending change sets (BT IV.E).
 
@@ -157,7 +159,9 @@ def evaluate(
       A JSON-ready dict: ``rmse``, ``mae``, ``mape`` of the first target (force; for ``sgpn`` of all
       position channels), ``unit``, ``targets`` (per target channel), ``per_object``,
       ``per_force_range``, ``per_angle_range`` and ``bending_change`` (when the data have
-      ``flex_bending``), ``worst_trials``, and ``fingertips`` (SGPN Table 2) for position models.
+      ``flex_bending``), ``worst_trials``, ``fingertips`` (SGPN Table 2) for position models, and
+      ``stiffness`` (`metrics.stiffness_metrics`: on all and on the in-contact windows) for models
+      that estimate the ``stiffness`` target beside the ``force``.
 
     Raises:
       JaxgloveError: no trials in the split, missing channels, an unreadable run.
@@ -212,6 +216,10 @@ def evaluate(
         per_trial_err = err0
         for j, n in enumerate(names[1:], start=1):
             out[f"per_object_{n}"] = M.group_metrics(objects, p.y_true[:, j], p.y_pred[:, j], mape_min)
+        if names[0] == "force" and "stiffness" in names:
+            j = names.index("stiffness")
+            contact = M.contact_mask(p.y_true[:, 0], contact_force)
+            out["stiffness"] = M.stiffness_metrics(objects, p.y_true[:, j], p.y_pred[:, j], contact, contact_force)
         if BENDING_CHANNEL in dataset.input_names:
             bend = dataset.channel(BENDING_CHANNEL)
             unit = dataset.units.get(BENDING_CHANNEL) or "rad"  # datasets are SI: radians unless marked

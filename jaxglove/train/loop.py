@@ -315,15 +315,18 @@ def select_channels(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(x [N, F], y [N, Y])`` of the named input and target channels, in the given order.
 
+    An input may name a target channel: ``configs/lstm_oracle.toml`` gives an LSTM the ``stiffness``
+    target as its eighth input (a diagnostic of how much the stiffness value is worth).
+
     Raises:
       JaxgloveError: a channel the dataset lacks (named).
     """
     inputs = tuple(inputs) if inputs else dataset.input_names
     for name in inputs:
-        if name not in dataset.input_names:
+        if name not in dataset.input_names and name not in dataset.target_names:
             raise JaxgloveError(
                 f"input channel '{name}' is not in this {dataset.protocol} dataset "
-                f"(inputs: {', '.join(dataset.input_names)})"
+                f"(inputs: {', '.join(dataset.input_names)}; targets: {', '.join(dataset.target_names)})"
             )
     for name in targets:
         if name not in dataset.target_names:
@@ -331,9 +334,15 @@ def select_channels(
                 f"target channel '{name}' is not in this {dataset.protocol} dataset "
                 f"(targets: {', '.join(dataset.target_names)})"
             )
-    xi = [dataset.input_names.index(n) for n in inputs]
+    cols = [
+        dataset.x[:, dataset.input_names.index(n)]
+        if n in dataset.input_names
+        else dataset.y[:, dataset.target_names.index(n)]
+        for n in inputs
+    ]
     yi = [dataset.target_names.index(n) for n in targets]
-    return np.ascontiguousarray(dataset.x[:, xi], np.float32), np.ascontiguousarray(dataset.y[:, yi], np.float32)
+    x = np.stack(cols, axis=1) if cols else np.zeros((len(dataset.x), 0), np.float32)
+    return np.ascontiguousarray(x, np.float32), np.ascontiguousarray(dataset.y[:, yi], np.float32)
 
 
 def trial_rows(offsets: np.ndarray, trial_ids: Sequence[int]) -> np.ndarray:

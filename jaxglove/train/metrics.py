@@ -10,6 +10,11 @@ that ``json.dumps`` accepts. Conventions:
 * Force ranges are 1 N bins of the true force (``[0, 1), [1, 2), ...``); bending-angle ranges are
   36 degree bins of the flexion sheath bending at the window's last step, as the BT paper's Fig. 6(b)
   (``[0, 36), ..., [324, 360)`` and one bin above 360 degrees).
+* Stiffness (SATA Sec. IV-B), for models with a ``stiffness`` output: MAE, RMSE and both as % of
+  the mean true stiffness, per object, on all windows and on the *in-contact* windows: those whose
+  last sample has a force target above ``CONTACT_FORCE_N`` (0.2 N, four times the simulated FSR's
+  noise floor; a real log has the same channel). A window before contact cannot know the object.
+* Seeds: `summary` gives mean, sample std (``ddof = 1``; None for one value), min and max.
 * SGPN (its Table 2): per fingertip (the ``*_tip_{x,y,z}`` point of each finger) the maximum and the
   RMS of the Euclidean position error over the split, the trajectory's extent ``||p_max - p_min||``
   (largest distance between two true positions of that fingertip) and ``NRMSE = RMSE / extent``, %.
@@ -23,6 +28,7 @@ from collections.abc import Sequence
 import numpy as np
 
 MAPE_MIN_ABS = 0.5
+CONTACT_FORCE_N = 0.2
 FORCE_BIN = 1.0
 ANGLE_BIN_DEG = 36.0
 ANGLE_MAX_DEG = 360.0
@@ -70,6 +76,72 @@ def regression_metrics(y_true: np.ndarray, y_pred: np.ndarray, min_abs: float = 
         "mape": mape(y_true, y_pred, min_abs),
         "n": int(err.size),
         "n_mape": int(np.sum(np.abs(y_true) >= min_abs)),
+    }
+
+
+def contact_mask(force: np.ndarray, threshold: float = CONTACT_FORCE_N) -> np.ndarray:
+    """``[W]`` bool: the windows whose force target at the last sample is above ``threshold`` (N)."""
+    return np.asarray(force, np.float64) > threshold
+
+
+def relative_metrics(y_true: np.ndarray, y_pred: np.ndarray) -> dict:
+    """``{mae, rmse, mae_pct, rmse_pct, n}``: errors and the errors in % of ``mean(|y_true|)``.
+
+    The SATA paper's "within 7.1 %" (Sec. IV-B) is ``rmse_pct`` of its worst object: 67.368 N/m of 950 N/m.
+    """
+    y_true = np.asarray(y_true, np.float64).ravel()
+    err = np.asarray(y_pred, np.float64).ravel() - y_true
+    scale = float(np.mean(np.abs(y_true))) if y_true.size else 0.0
+    m, r = mae(err), rmse(err)
+    pct = lambda v: _f(100.0 * v / scale) if v is not None and scale > 0 else None
+    return {"mae": m, "rmse": r, "mae_pct": pct(m), "rmse_pct": pct(r), "n": int(err.size)}
+
+
+def stiffness_metrics(
+    groups: Sequence, k_true: np.ndarray, k_pred: np.ndarray, in_contact: np.ndarray, threshold: float
+) -> dict:
+    """Stiffness errors on all windows and on the in-contact windows, pooled and per group (object).
+
+    Args:
+      groups: ``[W]`` object of each window.
+      k_true, k_pred: ``[W]`` true and estimated stiffness (N/m).
+      in_contact: ``[W]`` bool, `contact_mask` of the windows' force targets.
+      threshold: the force threshold (N) that made ``in_contact``, recorded as ``contact_force_n``.
+
+    Returns:
+      ``{"contact_force_n", "all": {...}, "in_contact": {...}}``, each `relative_metrics` with
+      ``per_object`` (sorted labels; an object without in-contact windows has ``n`` 0 and None errors).
+    """
+    groups = np.asarray(groups)
+    k_true = np.asarray(k_true, np.float64)
+    k_pred = np.asarray(k_pred, np.float64)
+    mask = np.asarray(in_contact, bool)
+    labels = sorted(set(groups.tolist()))
+
+    def block(keep):
+        out = relative_metrics(k_true[keep], k_pred[keep])
+        out["per_object"] = {
+            str(g): relative_metrics(k_true[keep & (groups == g)], k_pred[keep & (groups == g)]) for g in labels
+        }
+        return out
+
+    return {"contact_force_n": float(threshold), "all": block(np.ones_like(mask)), "in_contact": block(mask)}
+
+
+def summary(values: Sequence) -> dict:
+    """``{mean, std, min, max, n}`` of the non-None numbers (std with ``ddof = 1``, None below 2 values).
+
+    All None (or empty): every statistic None and ``n`` 0.
+    """
+    v = np.asarray([x for x in values if x is not None], np.float64)
+    if v.size == 0:
+        return {"mean": None, "std": None, "min": None, "max": None, "n": 0}
+    return {
+        "mean": _f(np.mean(v)),
+        "std": _f(np.std(v, ddof=1)) if v.size > 1 else None,
+        "min": _f(np.min(v)),
+        "max": _f(np.max(v)),
+        "n": int(v.size),
     }
 
 
