@@ -156,7 +156,7 @@ def _fake_protocol(monkeypatch, calls):
     monkeypatch.setattr(protocols, "get_protocol", lambda name: Fake)
 
 
-def test_protocol_and_model_seeds_write_each_seed_and_the_means(tiny_sata, monkeypatch):
+def test_protocol_and_model_seeds_write_each_seed_and_the_means(tiny_sata, monkeypatch, capsys):
     import numpy as np
 
     root, _, cfg = tiny_sata
@@ -204,6 +204,19 @@ def test_protocol_and_model_seeds_write_each_seed_and_the_means(tiny_sata, monke
     assert "held on (protocol seeds)" in tables and "per protocol seed" in tables and "±" in tables
     assert (out / "fig_seeds.png").stat().st_size > 1000 and "figures_error" not in saved
     assert res["models"] == saved["models"]
+
+    # the command line on the same directory: every run reused, the orderings printed as k of n
+    import jaxglove.train.reproduce as rp
+    from jaxglove.cli import main
+
+    monkeypatch.setattr(rp, "CONFIG_DIR", cfg)
+    argv = ["reproduce", "sata", "--out", str(out), "--seeds", "3,1", "--model-seeds", "0,2", "--models", "lr,lstm"]
+    assert main([*argv, "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "means over the protocol seeds (3, 1)" in printed
+    assert f"lstm < lr: held on {o['held']} of 2 protocol seeds, {o['held_runs']} of 4 runs" in printed
+    again = json.loads((out / "results.json").read_text())["models"]
+    assert {k: v["rmse"] for k, v in again.items()} == {k: v["rmse"] for k, v in saved["models"].items()}
 
 
 def test_seed_errors_are_one_line_and_write_nothing(tiny_sata, capsys):

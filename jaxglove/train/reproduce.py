@@ -709,8 +709,8 @@ def tables_markdown(results: dict) -> str:
                 )
             )
         if results.get("t_study"):
-            first = f" (protocol seed {seeds['protocol'][0]}, model seed {seeds['model'][0]})" if several else ""
-            parts.append(f"\n## Sequence length T (Section IV-C), SATA-LSTM{first}\n")
+            which = f" (protocol seed {seeds['protocol'][0]}, model seed {seeds['model'][0]})" if several else ""
+            parts.append(f"\n## Sequence length T (Section IV-C), SATA-LSTM{which}\n")
             parts.append(
                 _table(
                     ["T", "RMSE (N)", "MAE (N)", "time per estimate (ms, this CPU)", "epochs"],
@@ -824,7 +824,7 @@ def _stiffness_tables(stiffness: dict, labels: dict) -> str:
     thr = first.get("contact_force_n")
     objs = sorted({o for d in stiffness.values() for o in d["all"]["per_object"]})
     parts = [
-        "\n## Stiffness estimation, test split (Section IV-B)\n",
+        "\n## Stiffness estimation, test split (Section IV-B)\n\n",
         f"In contact: windows whose force target at the last sample is above {thr:g} N; a window before "
         "contact cannot know the object. The paper's \"within 7.1 %\" is its worst object's RMSE in % of "
         "that object's stiffness (docs/train.md).\n\n",

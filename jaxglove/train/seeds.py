@@ -28,6 +28,7 @@ Pure host code on JSON-ready dicts.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -64,10 +65,10 @@ def aggregate(trees: Sequence[Any]) -> tuple[Any, Any]:
     """``(mean tree, spread tree)`` of JSON trees of the same shape, one per seed.
 
     Dicts are matched by key (a key missing in some trees is averaged over those that have it),
-    lists of equal length element by element. A number's mean is the mean of the non-None values (the
+    lists of equal length element by element, lists of bins (dicts with a lower edge ``lo``) bin by bin. A number's mean is the mean of the non-None values (the
     value itself when they are all equal, so integers stay integers) and its spread the
     `metrics.summary` of them; other leaves (strings, bools) are kept when equal in every tree, else
-    None, and have no spread (None). Lists of different lengths give None.
+    None, and have no spread (None). Other lists of different lengths give None.
 
     Examples:
       >>> aggregate([{"a": 1.0, "b": "x"}, {"a": 3.0, "b": "x"}])[0]
@@ -81,9 +82,15 @@ def aggregate(trees: Sequence[Any]) -> tuple[Any, Any]:
         pairs = {k: aggregate([t[k] for t in present if k in t]) for k in keys}
         return {k: v[0] for k, v in pairs.items()}, {k: v[1] for k, v in pairs.items()}
     if all(isinstance(t, list) for t in present):
-        if len({len(t) for t in present}) != 1:
+        if all(isinstance(b, dict) and "lo" in b for t in present for b in t):
+            # bins (per force range, per angle range): matched by their lower edge
+            edges = sorted({b["lo"] for t in present for b in t}, key=lambda v: -math.inf if v is None else v)
+            cols = [[b for t in present for b in t if b["lo"] == e] for e in edges]
+        elif len({len(t) for t in present}) == 1:
+            cols = [list(col) for col in zip(*present)]
+        else:
             return None, None
-        pairs = [aggregate(list(col)) for col in zip(*present)]
+        pairs = [aggregate(col) for col in cols]
         return [p[0] for p in pairs], [p[1] for p in pairs]
     if all(_is_num(t) for t in present):
         s = M.summary(present)

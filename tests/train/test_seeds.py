@@ -20,6 +20,8 @@ def test_aggregate_matches_keys_and_list_elements_by_hand():
     assert spread["only_a"]["n"] == 1 and spread["only_a"]["std"] is None
     assert aggregate([{"s": "x"}, {"s": "y"}])[0] == {"s": None}
     assert aggregate([[1.0, 2.0], [1.0]]) == (None, None)  # lists of different lengths
+    bins = aggregate([[{"lo": 0, "r": 1.0}], [{"lo": 0, "r": 3.0}, {"lo": 1, "r": 5.0}]])[0]
+    assert bins == [{"lo": 0, "r": 2.0}, {"lo": 1, "r": 5.0}]  # bins matched by their lower edge
     assert aggregate([True, True]) == (True, None)
 
 
