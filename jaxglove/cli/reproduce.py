@@ -17,7 +17,8 @@ def add_parser(subparsers) -> None:
         description="Simulate the paper's protocol (or reuse --data), train every model of the paper from "
         "configs/<model>.toml, evaluate them, and write DIR/results.json, DIR/tables.md, PNG figures and "
         "one run directory per model (DIR/runs/<model>). --quick is a CPU-sized version (minutes); the "
-        "full protocol is meant for a GPU.",
+        "full protocol is meant for a GPU. --seeds and --model-seeds repeat it over protocol and model seeds "
+        "and report every table as mean and spread, each ordering as held on k of n seeds.",
     )
     p.add_argument("paper", metavar="{sata,bt,sgpn}", help="which paper")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
@@ -131,6 +132,13 @@ def run(args: argparse.Namespace) -> int:
     for k, v in res["models"].items():
         print(
             f"{k:<16} RMSE {v['rmse']:.4f}  MAE {v['mae']:.4f}  MAPE {v['mape'] if v['mape'] is None else round(v['mape'], 1)}"
+        )
+    pct = lambda v: "-" if v is None else f"{v:.1f} %"
+    for k, st in res.get("stiffness", {}).items():
+        w, a = (st.get("worst_deformable", {}).get(s, {}) for s in ("in_contact", "all"))
+        print(
+            f"{k:<16} stiffness MAE of the worst deformable object: {w.get('mae_pct_object') or '-'} "
+            f"{pct(w.get('mae_pct'))} in contact, {a.get('mae_pct_object') or '-'} {pct(a.get('mae_pct'))} over all windows"
         )
     for group in ("orderings", "diagnostics"):
         for k, v in res.get(group, {}).items():
