@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
         f"(|y| >= {res['mape_min_abs']} {u})"
     )
     for name, m in list(res["targets"].items())[1:]:
-        if "fingertips" not in res:
+        if "fingertips" not in res and name not in res:  # stiffness: its own lines below
             print(f"  {name}: RMSE {_fmt(m['rmse'])}  MAE {_fmt(m['mae'])}  MAPE {_fmt(m['mape'], 1)} %")
     if "stiffness" in res:
         st = res["stiffness"]
