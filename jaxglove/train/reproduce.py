@@ -1088,6 +1088,10 @@ def seeds_figure(results: dict, out: Path) -> Path:
     unit = next((v.get("unit") for v in results["models"].values()), "")
     ax.set_ylabel(f"test RMSE ({unit})")
     ms = results["seeds"]["model"]
-    ax.set_title(f"per protocol seed: model seeds {', '.join(map(str, ms))} (dots), mean and min-max", fontsize=8)
+    ax.set_title(
+        f"colour: protocol seed; dots: model seeds {', '.join(map(str, ms))}, their mean and min-max; "
+        "black: the mean over the protocol seeds",
+        fontsize=8,
+    )
     ax.legend(fontsize=7, ncol=min(len(per), 4))
     return save_png(fig, out / "fig_seeds.png")
