@@ -448,10 +448,12 @@ def _pooled_rmse(per_object: dict, keep) -> float | None:
 
 
 def stiffness_summary(st: dict, rigid: set[str]) -> dict:
-    """`evaluate`'s ``stiffness`` block plus ``worst_deformable``: per window set (``all``,
-    ``in_contact``) the largest per-object ``mae_pct`` and ``rmse_pct`` over the deformable objects
-    and the objects they belong to. The SATA paper's "within 7.1 %" (Sec. IV-B) is such a largest
-    ``rmse_pct`` (67.368 N/m on a 950 N/m object)."""
+    """`evaluate`'s ``stiffness`` block plus ``worst_deformable``, the worst deformable object.
+
+    ``worst_deformable[w]`` for ``w`` in ``all``, ``in_contact``: the largest per-object ``mae_pct`` and
+    ``rmse_pct`` over the objects not in ``rigid``, and which objects (``mae_pct_object``...). The
+    SATA paper's "within 7.1 %" (Sec. IV-B) is such a largest ``rmse_pct`` (67.368 N/m at 950 N/m).
+    """
     worst = {}
     for w in ("all", "in_contact"):
         per = {o: v for o, v in st[w]["per_object"].items() if o not in rigid}
@@ -1054,8 +1056,11 @@ def figures(paper: str, results: dict, evals: dict, ds: Dataset, runs: dict, out
 
 
 def seeds_figure(results: dict, out: Path) -> Path:
-    """``fig_seeds.png``: each model's test RMSE per protocol seed (model seeds as dots, their mean
-    with a min-max bar) and the mean over the protocol seeds (black line)."""
+    """Writes ``fig_seeds.png``: each model's test RMSE per protocol seed and over the seeds.
+
+    Per protocol seed (colour) the model seeds as dots and their mean with a min-max bar; a black
+    line at the mean over the protocol seeds.
+    """
     plt = pyplot()
     labels = PAPERS[results["paper"]]["labels"]
     per = results["per_seed"]
