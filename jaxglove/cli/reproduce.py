@@ -136,9 +136,10 @@ def run(args: argparse.Namespace) -> int:
     pct = lambda v: "-" if v is None else f"{v:.1f} %"
     for k, st in res.get("stiffness", {}).items():
         w, a = (st.get("worst_deformable", {}).get(s, {}) for s in ("in_contact", "all"))
+        obj = lambda d: d.get("mae_pct_object") or ("(differs by seed)" if d.get("mae_pct") is not None else "-")
         print(
-            f"{k:<16} stiffness MAE of the worst deformable object: {w.get('mae_pct_object') or '-'} "
-            f"{pct(w.get('mae_pct'))} in contact, {a.get('mae_pct_object') or '-'} {pct(a.get('mae_pct'))} over all windows"
+            f"{k:<16} stiffness MAE of the worst deformable object: {obj(w)} {pct(w.get('mae_pct'))} in contact, "
+            f"{obj(a)} {pct(a.get('mae_pct'))} over all windows"
         )
     for group in ("orderings", "diagnostics"):
         for k, v in res.get(group, {}).items():
