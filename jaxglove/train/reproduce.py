@@ -931,14 +931,15 @@ def _seeds_table(results: dict, labels: dict) -> str:
     """Test RMSE per protocol seed: each seed's model-seed mean ± std [min, max]."""
     per = results.get("per_seed", {})
     seeds = list(per)
+    unit = next((v.get("unit") for v in results["models"].values()), "")
+    nd = 5 if unit == "m" else 3
     rows = []
     for k in results["models"]:
         cells = []
         for p in seeds:
             s = per[p]["model_seed_spread"].get(k) or {}
-            cells.append(_n(_Spread(s["mean"], s) if s.get("n", 0) > 1 else s.get("mean")))
-        rows.append([labels.get(k, k), *cells, _n(results["models"][k].get("rmse"))])
-    unit = next((v.get("unit") for v in results["models"].values()), "")
+            cells.append(_n(_Spread(s["mean"], s) if s.get("n", 0) > 1 else s.get("mean"), nd))
+        rows.append([labels.get(k, k), *cells, _n(results["models"][k].get("rmse"), nd)])
     return f"\n## Test RMSE ({unit}) per protocol seed (mean ± std [min, max] over the model seeds)\n\n" + _table(
         ["model", *(f"seed {p}" for p in seeds), "mean over the seeds"], rows
     )
