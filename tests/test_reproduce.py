@@ -5,7 +5,7 @@ import json
 import pytest
 
 from jaxglove.data import save
-from jaxglove.train.reproduce import reproduce, tables_markdown
+from jaxglove.train.reproduce import reproduce
 from jaxglove.train.synthetic import synthetic_dataset
 
 SATA_INPUTS = (
@@ -72,9 +72,9 @@ def test_tiny_reproduce_writes_results_tables_figures_and_runs(tiny_sata):
         saved["spread"]["models"]["lstm"]["rmse"]["n"] == 1 and saved["spread"]["models"]["lstm"]["rmse"]["std"] is None
     )
     assert saved["ordering_seeds"]["lstm < lr"]["n"] == 1 and saved["ordering_seeds"]["lstm < lr"]["n_runs"] == 1
-    assert (
-        saved["diagnostics"]["lstm_oracle < lstm"] in (True, False) and "lstm_oracle < lstm" not in saved["orderings"]
-    )
+    oracle, lstm = saved["models"]["lstm_oracle"]["rmse"], saved["models"]["lstm"]["rmse"]
+    assert saved["diagnostics"]["lstm_oracle < lstm"] is (oracle < lstm)
+    assert "lstm_oracle < lstm" not in saved["orderings"]
     assert saved["diagnostic_margins_pct"]["lstm_oracle < lstm"] == pytest.approx(
         100 * (saved["models"]["lstm_oracle"]["rmse"] / saved["models"]["lstm"]["rmse"] - 1)
     )
@@ -84,13 +84,19 @@ def test_tiny_reproduce_writes_results_tables_figures_and_runs(tiny_sata):
         assert {"rmse", "mae", "mape"} <= set(m) and m["rmse"] > 0
     assert set(saved["per_object"]["lstm"]) == {"O1", "O2", "O3"}
     assert saved["repeat"]["lstm"]["rmse"] is not None and set(saved["daily"]["lr"]) == {"O1", "O2", "O3"}
-    assert saved["orderings"]["lstm < lr"] in (True, False)
+    rmse = {k: saved["models"][k]["rmse"] for k in ("lstm", "lr")}
+    assert saved["orderings"]["lstm < lr"] is (rmse["lstm"] < rmse["lr"])
     assert saved["wall_time_s"]["total_s"] > 0
     tables = (out / "tables.md").read_text()
     assert "Table III" in tables and "Table IV" in tables and "Table V" in tables
     assert "Stiffness value (diagnostic" in tables and "±" not in tables
     assert "| claim | holds | RMSE a vs b (%) |" in tables  # the single-seed orderings table
-    assert tables == tables_markdown(res)
+    # Table III holds each model's saved test numbers, Table IV its per-object RMSE
+    for name, label in (("lstm", "LSTM"), ("lr", "LR")):
+        m = saved["models"][name]
+        assert f"| {label} | {m['rmse']:.3f} | {m['mae']:.3f} | {m['mape']:.1f} |" in tables, name
+        per = saved["per_object"][name]
+        assert f"| {label} | " + " | ".join(f"{per[o]:.2f}" for o in ("O1", "O2", "O3")) + " |" in tables, name
     for fig in ("fig_traces.png", "fig_per_object_rmse.png", "fig_hysteresis.png", "fig_seeds.png"):
         assert (out / fig).stat().st_size > 1000, fig
     assert "figures_error" not in saved
